@@ -1,0 +1,1 @@
+//! Applications of a defocus map (paper §5): deblurring and blur detection. (Stub.)

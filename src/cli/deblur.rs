@@ -1,0 +1,8 @@
+//! `dme deblur` (not implemented yet).
+
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("'dme deblur' is not implemented yet")
+}

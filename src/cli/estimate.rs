@@ -1,0 +1,149 @@
+//! `dme estimate`: photograph(s) in, defocus map(s) out.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use dme::likelihood::LikelihoodConfig;
+use dme::{EstimateOptions, Method, Timings};
+
+#[derive(clap::Args)]
+#[command(
+    after_long_help = "Output format by the extension of -o: .exr (float, channel Y), \
+.png (16-bit grey, value = radius × 1000), .npy (float32).\n\nExamples:\n  \
+dme estimate photo.png -o map.exr\n  dme estimate photo.jpg -o map.png --preview preview.png --timings\n  \
+dme estimate a.png b.png c.png -o maps/        (batch: maps/a.exr, maps/b.exr, …)"
+)]
+pub struct Args {
+    /// Input photograph(s): PNG, JPEG or TIFF; 8/16-bit; grey, RGB or RGBA.
+    #[arg(required = true)]
+    inputs: Vec<PathBuf>,
+    /// Output map (.exr, .png, .npy), or a directory when several inputs are given.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Method: ml (ML_2oris), ml1 (ML_1ori), rtf, full, zhuo-sim, variance-ratio, structure.
+    #[arg(short, long, default_value = "ml")]
+    method: Method,
+    /// Model file for the rtf/full methods (default: the model shipped inside dme).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Also write a colour-mapped picture of the map, with a legend.
+    #[arg(long)]
+    preview: Option<PathBuf>,
+    /// Print the time of each stage to stderr.
+    #[arg(long)]
+    timings: bool,
+    /// Output extension in batch mode (exr, png, npy).
+    #[arg(long, default_value = "exr")]
+    format: String,
+    /// Likelihood window size N (ML methods).
+    #[arg(long, default_value_t = 41)]
+    window: usize,
+    /// Radius grid step of the likelihood (ML methods).
+    #[arg(long, default_value_t = 0.1)]
+    r_step: f32,
+    /// Noise σ on [0, 1] intensities (default: estimated from the image).
+    #[arg(long)]
+    noise_sigma: Option<f32>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let options = EstimateOptions {
+        likelihood: LikelihoodConfig {
+            window: args.window,
+            r_step: args.r_step,
+            noise_sigma: args.noise_sigma,
+            ..LikelihoodConfig::default()
+        },
+        ..EstimateOptions::default()
+    };
+    let model = load_model(args.method, args.model.as_deref())?;
+    let batch = args.inputs.len() > 1 || args.output.is_dir();
+    if !batch {
+        return estimate_one(
+            &args.inputs[0],
+            &args.output,
+            args.preview.as_deref(),
+            &args,
+            &options,
+            model.as_ref(),
+        );
+    }
+    if args.preview.is_some() {
+        bail!("--preview takes one input; in batch mode previews are written as DIR/<name>-preview.png with --preview-all");
+    }
+    if !args.output.is_dir() {
+        bail!(
+            "{}: with several inputs, -o must be an existing directory",
+            args.output.display()
+        );
+    }
+    let mut failed = 0;
+    for input in &args.inputs {
+        let stem = input
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "map".into());
+        let out = args.output.join(format!("{stem}.{}", args.format));
+        match estimate_one(input, &out, None, &args, &options, model.as_ref()) {
+            Ok(()) => eprintln!("{} → {}", input.display(), out.display()),
+            Err(e) => {
+                failed += 1;
+                eprintln!("error: {e:#}");
+            }
+        }
+    }
+    eprintln!(
+        "{} of {} images done, {failed} failed",
+        args.inputs.len() - failed,
+        args.inputs.len()
+    );
+    if failed > 0 {
+        bail!("{failed} of {} inputs failed", args.inputs.len());
+    }
+    Ok(())
+}
+
+fn load_model(method: Method, path: Option<&Path>) -> anyhow::Result<Option<dme::rtf::Model>> {
+    if !method.needs_model() {
+        return Ok(None);
+    }
+    let _ = path;
+    bail!("method '{method}' needs a trained model, which this build does not have yet")
+}
+
+fn estimate_one(
+    input: &Path,
+    output: &Path,
+    preview: Option<&Path>,
+    args: &Args,
+    options: &EstimateOptions,
+    model: Option<&dme::rtf::Model>,
+) -> anyhow::Result<()> {
+    // Check the output before the work, so a bad path fails fast.
+    dme::imageio::MapFormat::from_path(output)?;
+    if let Some(p) = preview {
+        if p.extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase())
+            .as_deref()
+            != Some("png")
+        {
+            bail!(
+                "{}: the preview is written as PNG: use a .png name",
+                p.display()
+            );
+        }
+    }
+    let mut timings = Timings::default();
+    let image = timings.time("load", || dme::imageio::load_luminance(input))?;
+    let map = dme::estimate(&image, args.method, options, model, &mut timings)
+        .with_context(|| format!("{}", input.display()))?;
+    timings.time("write", || dme::imageio::write_map(output, &map))?;
+    if let Some(p) = preview {
+        timings.time("preview", || dme::preview::write_preview(p, &map))?;
+    }
+    if args.timings {
+        eprintln!("{}:\n{}", input.display(), timings.report());
+    }
+    Ok(())
+}

@@ -1,0 +1,8 @@
+//! `dme eval` (not implemented yet).
+
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("'dme eval' is not implemented yet")
+}

@@ -1,0 +1,8 @@
+//! `dme train` (not implemented yet).
+
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("'dme train' is not implemented yet")
+}

@@ -1,0 +1,124 @@
+//! On-disk dataset layout (SPEC §6): a folder with `manifest.json` plus PNG images and
+//! single-channel EXR ground-truth maps, paths relative to the folder.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{DmeError, Result};
+use crate::plane::Plane;
+
+pub const MANIFEST_FILE: &str = "manifest.json";
+pub const MANIFEST_VERSION: u32 = 1;
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Manifest {
+    pub version: u32,
+    /// Free-form description, e.g. "synthetic (cbsd68, seed 1)".
+    pub name: String,
+    /// The generator's settings, for reproducibility (seed, noise, sources, …).
+    #[serde(default)]
+    pub generator: serde_json::Value,
+    pub entries: Vec<Entry>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Entry {
+    pub id: String,
+    /// Blurred input image (PNG), relative to the dataset folder.
+    pub image: String,
+    /// Ground-truth defocus map (EXR, radius in pixels), relative to the dataset folder.
+    pub ground_truth: String,
+    /// "uniform" | "piecewise" | "gradual" | "lightfield" | "rgbd" | …
+    pub kind: String,
+    /// "train" | "test" | "val" | …
+    pub split: String,
+    /// All-in-focus source image (PNG), when known: used by deblurring evaluation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sharp: Option<String>,
+    /// Standard deviation of the added white noise, on [0, 1] intensities.
+    #[serde(default)]
+    pub noise_sigma: f32,
+}
+
+/// A dataset read from disk: its folder and manifest.
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+}
+
+impl Dataset {
+    /// Read and validate `DIR/manifest.json`: version, unique ids, and that every file exists.
+    pub fn open(dir: &Path) -> Result<Dataset> {
+        let mpath = dir.join(MANIFEST_FILE);
+        if !dir.is_dir() {
+            return Err(DmeError::dataset(dir, "not a directory"));
+        }
+        let text = std::fs::read_to_string(&mpath)
+            .map_err(|e| DmeError::dataset(&mpath, e.to_string()))?;
+        let manifest: Manifest = serde_json::from_str(&text)
+            .map_err(|e| DmeError::dataset(&mpath, format!("invalid JSON: {e}")))?;
+        if manifest.version != MANIFEST_VERSION {
+            return Err(DmeError::dataset(
+                &mpath,
+                format!(
+                    "manifest version {} (this dme reads version {MANIFEST_VERSION})",
+                    manifest.version
+                ),
+            ));
+        }
+        let mut ids = std::collections::HashSet::new();
+        for e in &manifest.entries {
+            if !ids.insert(e.id.as_str()) {
+                return Err(DmeError::dataset(
+                    &mpath,
+                    format!("duplicate id '{}'", e.id),
+                ));
+            }
+            for f in [Some(&e.image), Some(&e.ground_truth), e.sharp.as_ref()]
+                .into_iter()
+                .flatten()
+            {
+                if !dir.join(f).is_file() {
+                    return Err(DmeError::dataset(
+                        &mpath,
+                        format!("entry '{}': missing file {f}", e.id),
+                    ));
+                }
+            }
+        }
+        Ok(Dataset {
+            dir: dir.to_path_buf(),
+            manifest,
+        })
+    }
+
+    /// Entries of one split (`None` = all).
+    pub fn split<'a>(&'a self, split: Option<&'a str>) -> impl Iterator<Item = &'a Entry> + 'a {
+        self.manifest
+            .entries
+            .iter()
+            .filter(move |e| split.is_none_or(|s| e.split == s))
+    }
+
+    pub fn image_path(&self, e: &Entry) -> PathBuf {
+        self.dir.join(&e.image)
+    }
+
+    pub fn ground_truth(&self, e: &Entry) -> Result<Plane> {
+        crate::imageio::read_exr(&self.dir.join(&e.ground_truth))
+    }
+
+    /// Write the manifest atomically into `dir`.
+    pub fn write_manifest(dir: &Path, manifest: &Manifest) -> Result<()> {
+        let path = dir.join(MANIFEST_FILE);
+        let text = serde_json::to_string_pretty(manifest)
+            .map_err(|e| DmeError::output(&path, e.to_string()))?;
+        crate::imageio::write_atomic(&path, |w| {
+            use std::io::Write;
+            w.write_all(text.as_bytes())
+                .map_err(|e| DmeError::output(&path, e.to_string()))
+        })
+    }
+}

@@ -1,0 +1,6 @@
+//! Datasets: the on-disk manifest format, the synthetic generator (SPEC §6) and the realistic
+//! renderers (light-field refocusing, RGB-D layered rendering).
+
+pub mod manifest;
+
+pub use manifest::{Dataset, Entry, Manifest};

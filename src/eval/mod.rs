@@ -1,0 +1,1 @@
+//! Evaluation: error metrics and the paper's tables. (Stub.)

@@ -1,0 +1,386 @@
+//! Image input (PNG, JPEG, TIFF; 8/16 bit; grey, RGB, RGBA) → planes in [0, 1], and the map
+//! writers (`.exr` float channel `Y`, `.png` 16-bit radius × 1000, `.npy` float32). Every file is
+//! written to a temporary file beside its target and renamed, so a failure leaves nothing behind.
+
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::error::{DmeError, Result};
+use crate::plane::Plane;
+
+/// Scale of the 16-bit PNG map encoding: a stored value v means radius v / 1000 pixels.
+pub const PNG_MAP_SCALE: f32 = 1000.0;
+
+/// Largest image side accepted; beyond it we refuse rather than exhaust memory.
+pub const MAX_SIDE: u32 = 30_000;
+
+/// A decoded photograph: one plane (grey) or three (R, G, B), values in [0, 1].
+#[derive(Clone, Debug)]
+pub struct ColorImage {
+    pub channels: Vec<Plane>,
+    /// Bits per sample of the stored file (8 or 16), so outputs can match the input.
+    pub bit_depth: u8,
+}
+
+impl ColorImage {
+    pub fn width(&self) -> usize {
+        self.channels[0].width
+    }
+    pub fn height(&self) -> usize {
+        self.channels[0].height
+    }
+    pub fn is_grey(&self) -> bool {
+        self.channels.len() == 1
+    }
+
+    /// Rec.601 luminance of the stored (sRGB-encoded) values, no linearisation (SPEC "Units").
+    pub fn luminance(&self) -> Plane {
+        if self.channels.len() == 1 {
+            return self.channels[0].clone();
+        }
+        let (r, g, b) = (&self.channels[0], &self.channels[1], &self.channels[2]);
+        let data = r
+            .data
+            .iter()
+            .zip(&g.data)
+            .zip(&b.data)
+            .map(|((&r, &g), &b)| 0.299 * r + 0.587 * g + 0.114 * b)
+            .collect();
+        Plane::from_vec(r.width, r.height, data)
+    }
+}
+
+/// Decode an image file. Alpha is dropped (the map describes the photographed scene).
+pub fn load_image(path: &Path) -> Result<ColorImage> {
+    let bytes = std::fs::read(path).map_err(|e| DmeError::input(path, io_reason(&e)))?;
+    if bytes.is_empty() {
+        return Err(DmeError::input(path, "file is empty"));
+    }
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(&bytes))
+        .with_guessed_format()
+        .map_err(|e| DmeError::input(path, e.to_string()))?;
+    if reader.format().is_none() {
+        return Err(DmeError::input(
+            path,
+            "not an image (unrecognised format; PNG, JPEG and TIFF are supported)",
+        ));
+    }
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_SIDE);
+    limits.max_image_height = Some(MAX_SIDE);
+    limits.max_alloc = Some(8 << 30);
+    reader.limits(limits);
+    let img = reader
+        .decode()
+        .map_err(|e| DmeError::input(path, format!("cannot decode image: {e}")))?;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    if w == 0 || h == 0 {
+        return Err(DmeError::input(
+            path,
+            format!("image is {w}×{h}: it has no pixels"),
+        ));
+    }
+    let bit_depth = match img.color() {
+        image::ColorType::L16
+        | image::ColorType::La16
+        | image::ColorType::Rgb16
+        | image::ColorType::Rgba16 => 16,
+        image::ColorType::Rgb32F | image::ColorType::Rgba32F => 16,
+        _ => 8,
+    };
+    let channels = if img.color().has_color() {
+        let rgb = img.to_rgb32f();
+        let mut planes = vec![Plane::new(w, h), Plane::new(w, h), Plane::new(w, h)];
+        for (i, px) in rgb.pixels().enumerate() {
+            for c in 0..3 {
+                planes[c].data[i] = px.0[c].clamp(0.0, 1.0);
+            }
+        }
+        planes
+    } else {
+        let l = img.to_luma32f();
+        vec![Plane::from_vec(
+            w,
+            h,
+            l.into_raw()
+                .into_iter()
+                .map(|v| v.clamp(0.0, 1.0))
+                .collect(),
+        )]
+    };
+    Ok(ColorImage {
+        channels,
+        bit_depth,
+    })
+}
+
+/// Decode an image and return its luminance in [0, 1].
+pub fn load_luminance(path: &Path) -> Result<Plane> {
+    Ok(load_image(path)?.luminance())
+}
+
+fn io_reason(e: &std::io::Error) -> String {
+    match e.kind() {
+        std::io::ErrorKind::NotFound => "no such file".into(),
+        std::io::ErrorKind::PermissionDenied => "permission denied".into(),
+        _ => e.to_string(),
+    }
+}
+
+/// Output formats for a defocus map, chosen by the file extension.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MapFormat {
+    Exr,
+    Png16,
+    Npy,
+}
+
+impl MapFormat {
+    pub fn from_path(path: &Path) -> Result<MapFormat> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase());
+        match ext.as_deref() {
+            Some("exr") => Ok(MapFormat::Exr),
+            Some("png") => Ok(MapFormat::Png16),
+            Some("npy") => Ok(MapFormat::Npy),
+            Some(other) => Err(DmeError::output(
+                path,
+                format!(
+                    "unknown extension '.{other}' (use .exr, .png (16-bit, radius × 1000) or .npy)"
+                ),
+            )),
+            None => Err(DmeError::output(
+                path,
+                "no extension (use .exr, .png or .npy)",
+            )),
+        }
+    }
+}
+
+/// Write `path` atomically: `fill` writes into a temporary file in the same directory, which
+/// is renamed over `path` only when `fill` succeeded.
+pub fn write_atomic(
+    path: &Path,
+    fill: impl FnOnce(&mut BufWriter<&mut std::fs::File>) -> Result<()>,
+) -> Result<()> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if !dir.is_dir() {
+        return Err(DmeError::output(
+            path,
+            format!("directory {} does not exist", dir.display()),
+        ));
+    }
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".dme-")
+        .suffix(".part")
+        .tempfile_in(&dir)
+        .map_err(|e| DmeError::output(path, io_reason(&e)))?;
+    {
+        let mut w = BufWriter::new(tmp.as_file_mut());
+        fill(&mut w)?;
+        w.flush()
+            .map_err(|e| DmeError::output(path, e.to_string()))?;
+    }
+    tmp.persist(path)
+        .map_err(|e| DmeError::output(path, io_reason(&e.error)))?;
+    Ok(())
+}
+
+/// Write a defocus map in the format given by the extension of `path`.
+pub fn write_map(path: &Path, map: &Plane) -> Result<()> {
+    match MapFormat::from_path(path)? {
+        MapFormat::Exr => write_exr(path, map),
+        MapFormat::Png16 => {
+            let scaled = map.map(|r| r * PNG_MAP_SCALE / 65535.0);
+            write_grey_png(path, &scaled, 16)
+        }
+        MapFormat::Npy => write_npy(path, map),
+    }
+}
+
+/// Single-channel float EXR, channel `Y`.
+pub fn write_exr(path: &Path, map: &Plane) -> Result<()> {
+    use exr::prelude::*;
+    let channels = AnyChannels::sort(smallvec::smallvec![AnyChannel::new(
+        "Y",
+        FlatSamples::F32(map.data.clone())
+    )]);
+    let image = Image::from_channels((map.width, map.height), channels);
+    write_atomic(path, |w| {
+        let mut buf = Vec::new();
+        image
+            .write()
+            .non_parallel()
+            .to_buffered(std::io::Cursor::new(&mut buf))
+            .map_err(|e| DmeError::output(path, e.to_string()))?;
+        w.write_all(&buf)
+            .map_err(|e| DmeError::output(path, e.to_string()))
+    })
+}
+
+/// float32 `.npy`, shape (height, width), C order.
+pub fn write_npy(path: &Path, map: &Plane) -> Result<()> {
+    use ndarray_npy::WriteNpyExt;
+    let arr = ndarray::Array2::from_shape_vec((map.height, map.width), map.data.clone())
+        .map_err(|e| DmeError::output(path, e.to_string()))?;
+    write_atomic(path, |w| {
+        arr.write_npy(w)
+            .map_err(|e| DmeError::output(path, e.to_string()))
+    })
+}
+
+/// Grey PNG of values in [0, 1] at 8 or 16 bits.
+pub fn write_grey_png(path: &Path, plane: &Plane, bits: u8) -> Result<()> {
+    let (w, h) = (plane.width as u32, plane.height as u32);
+    let img: image::DynamicImage = if bits == 16 {
+        let data: Vec<u16> = plane
+            .data
+            .iter()
+            .map(|&v| (v.clamp(0.0, 1.0) * 65535.0).round() as u16)
+            .collect();
+        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, data)
+            .unwrap()
+            .into()
+    } else {
+        let data: Vec<u8> = plane
+            .data
+            .iter()
+            .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+            .collect();
+        image::ImageBuffer::<image::Luma<u8>, _>::from_raw(w, h, data)
+            .unwrap()
+            .into()
+    };
+    write_png(path, &img)
+}
+
+/// RGB PNG from three planes in [0, 1] at 8 or 16 bits (one plane writes a grey PNG).
+pub fn write_color_png(path: &Path, channels: &[Plane], bits: u8) -> Result<()> {
+    if channels.len() == 1 {
+        return write_grey_png(path, &channels[0], bits);
+    }
+    let (w, h) = (channels[0].width as u32, channels[0].height as u32);
+    let n = channels[0].len();
+    let img: image::DynamicImage = if bits == 16 {
+        let mut data = Vec::with_capacity(n * 3);
+        for i in 0..n {
+            for c in channels.iter().take(3) {
+                data.push((c.data[i].clamp(0.0, 1.0) * 65535.0).round() as u16);
+            }
+        }
+        image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, data)
+            .unwrap()
+            .into()
+    } else {
+        let mut data = Vec::with_capacity(n * 3);
+        for i in 0..n {
+            for c in channels.iter().take(3) {
+                data.push((c.data[i].clamp(0.0, 1.0) * 255.0).round() as u8);
+            }
+        }
+        image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(w, h, data)
+            .unwrap()
+            .into()
+    };
+    write_png(path, &img)
+}
+
+fn write_png(path: &Path, img: &image::DynamicImage) -> Result<()> {
+    write_atomic(path, |w| {
+        let mut buf = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+            .map_err(|e| DmeError::output(path, e.to_string()))?;
+        w.write_all(&buf)
+            .map_err(|e| DmeError::output(path, e.to_string()))
+    })
+}
+
+/// Read a defocus map written by [`write_map`] (or any single-channel EXR, 16-bit PNG, npy).
+pub fn read_map(path: &Path) -> Result<Plane> {
+    if !path.exists() {
+        return Err(DmeError::input(path, "no such file"));
+    }
+    match MapFormat::from_path(path)
+        .map_err(|_| DmeError::input(path, "unknown map extension (.exr, .png, .npy)"))?
+    {
+        MapFormat::Exr => read_exr(path),
+        MapFormat::Npy => {
+            use ndarray_npy::ReadNpyExt;
+            let f = std::fs::File::open(path).map_err(|e| DmeError::input(path, io_reason(&e)))?;
+            let arr = ndarray::Array2::<f32>::read_npy(f)
+                .map_err(|e| DmeError::input(path, format!("not a 2-D float32 .npy: {e}")))?;
+            let (h, w) = arr.dim();
+            Ok(Plane::from_vec(w, h, arr.iter().copied().collect()))
+        }
+        MapFormat::Png16 => {
+            let img = image::open(path)
+                .map_err(|e| DmeError::input(path, format!("cannot decode: {e}")))?;
+            let l = img.to_luma16();
+            let (w, h) = (l.width() as usize, l.height() as usize);
+            Ok(Plane::from_vec(
+                w,
+                h,
+                l.into_raw()
+                    .into_iter()
+                    .map(|v| v as f32 / PNG_MAP_SCALE)
+                    .collect(),
+            ))
+        }
+    }
+}
+
+/// Read the `Y` channel (or the only channel) of an EXR file.
+pub fn read_exr(path: &Path) -> Result<Plane> {
+    use exr::prelude::*;
+    let image = read_first_flat_layer_from_file(path)
+        .map_err(|e| DmeError::input(path, format!("cannot read EXR: {e}")))?;
+    let size = image.layer_data.size;
+    let chans = &image.layer_data.channel_data.list;
+    let chan = chans
+        .iter()
+        .find(|c| c.name.to_string() == "Y")
+        .or_else(|| {
+            if chans.len() == 1 {
+                chans.first()
+            } else {
+                None
+            }
+        })
+        .ok_or_else(|| DmeError::input(path, "EXR has no 'Y' channel"))?;
+    let data: Vec<f32> = chan.sample_data.values_as_f32().collect();
+    Ok(Plane::from_vec(size.width(), size.height(), data))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn map_formats_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let map = Plane::from_fn(13, 7, |x, y| 0.5 + 0.05 * (x + 3 * y) as f32);
+        for ext in ["exr", "npy", "png"] {
+            let p = dir.path().join(format!("m.{ext}"));
+            write_map(&p, &map).unwrap();
+            let back = read_map(&p).unwrap();
+            assert!(back.same_size(&map));
+            let tol = if ext == "png" { 1e-3 } else { 0.0 };
+            for (a, b) in back.data.iter().zip(&map.data) {
+                assert!((a - b).abs() <= tol, "{ext}: {a} vs {b}");
+            }
+        }
+        // Nothing but the three outputs is left in the directory.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 3);
+    }
+
+    #[test]
+    fn unknown_extension_is_refused() {
+        let err = write_map(Path::new("out.jpg"), &Plane::new(2, 2)).unwrap_err();
+        assert!(err.to_string().contains("unknown extension"));
+    }
+}

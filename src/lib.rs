@@ -1,0 +1,27 @@
+//! dme — defocus map estimation from a single photograph.
+//!
+//! The pipeline follows the paper's Figure 1, one module per stage in the order data flows:
+//! [`imageio`] (photograph → luminance) → [`likelihood`] (two-orientation localized-frequency
+//! likelihood and its K-maxima feature) → [`edge`] (edge-based estimators, the RTF's linear
+//! basis) → [`rtf`] (Regression Tree Field) → defocus map. [`dataset`] builds the synthetic and
+//! realistic benchmarks, [`eval`] measures every method on them, [`apps`] deblurs and detects.
+//! [`pipeline::estimate`] runs any method variant on one image.
+
+pub mod apps;
+pub mod dataset;
+pub mod edge;
+pub mod error;
+pub mod eval;
+pub mod imageio;
+pub mod likelihood;
+pub mod pipeline;
+pub mod plane;
+pub mod preview;
+pub mod psf;
+pub mod rtf;
+pub mod timings;
+
+pub use error::{DmeError, Result};
+pub use pipeline::{estimate, EstimateOptions, Method};
+pub use plane::Plane;
+pub use timings::Timings;

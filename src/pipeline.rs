@@ -1,0 +1,141 @@
+//! The public pipeline: one image in, one defocus map out, for every method variant.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{DmeError, Result};
+use crate::likelihood::{self, LikelihoodConfig};
+use crate::plane::Plane;
+use crate::timings::Timings;
+
+/// Every method variant the CLI can run and `dme eval` can compare (paper Tables 5–7).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// ML_1ori: highest maximum of the one-orientation likelihood (∇0°, all filters).
+    Ml1,
+    /// ML_2oris: highest maximum of the two-orientation likelihood.
+    Ml,
+    /// L2oris + RTF_K: the RTF on the K-maxima feature, basis [1].
+    Rtf,
+    /// L2oris + RTF_K + Basis: the full method, edge-based linear basis.
+    Full,
+    /// Zhuo & Sim 2011 (edge-based).
+    ZhuoSim,
+    /// Variance-ratio edge estimator (a reconstruction of the paper's [20]).
+    VarianceRatio,
+    /// Structure-guided edge estimator (a stand-in for the paper's [32]).
+    Structure,
+}
+
+impl Method {
+    pub const ALL: [Method; 7] = [
+        Method::Ml1,
+        Method::Ml,
+        Method::Rtf,
+        Method::Full,
+        Method::ZhuoSim,
+        Method::VarianceRatio,
+        Method::Structure,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Ml1 => "ml1",
+            Method::Ml => "ml",
+            Method::Rtf => "rtf",
+            Method::Full => "full",
+            Method::ZhuoSim => "zhuo-sim",
+            Method::VarianceRatio => "variance-ratio",
+            Method::Structure => "structure",
+        }
+    }
+
+    /// The paper's name for the variant, for tables.
+    pub fn paper_name(self) -> &'static str {
+        match self {
+            Method::Ml1 => "ML_1ori",
+            Method::Ml => "ML_2oris",
+            Method::Rtf => "L2oris+RTF_K",
+            Method::Full => "L2oris+RTF_K+Basis",
+            Method::ZhuoSim => "Zhuo & Sim",
+            Method::VarianceRatio => "Variance ratio",
+            Method::Structure => "Structure-guided",
+        }
+    }
+
+    pub fn needs_model(self) -> bool {
+        matches!(self, Method::Rtf | Method::Full)
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        let s = s.trim().to_ascii_lowercase();
+        Method::ALL
+            .iter()
+            .copied()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+                format!("unknown method '{s}' (one of: {})", names.join(", "))
+            })
+    }
+}
+
+/// Settings shared by every method run; the likelihood settings apply to the ML variants
+/// (a trained model carries its own).
+#[derive(Clone, Debug, Default)]
+pub struct EstimateOptions {
+    pub likelihood: LikelihoodConfig,
+    pub edge: crate::edge::EdgeConfig,
+}
+
+/// Estimate the defocus map of a luminance image with `method`. `model` is required for the
+/// RTF methods (see [`crate::rtf::Model::embedded`] for the shipped ones).
+pub fn estimate(
+    image: &Plane,
+    method: Method,
+    options: &EstimateOptions,
+    model: Option<&crate::rtf::Model>,
+    timings: &mut Timings,
+) -> Result<Plane> {
+    match method {
+        Method::Ml | Method::Ml1 => {
+            let mut cfg = options.likelihood.clone();
+            if method == Method::Ml1 {
+                cfg.orientations = likelihood::Orientations::One;
+            }
+            cfg.k = 1;
+            let feature = likelihood::compute_feature(image, &cfg, timings)?;
+            Ok(feature
+                .radii
+                .into_iter()
+                .next()
+                .expect("feature has one channel"))
+        }
+        Method::ZhuoSim => {
+            Ok(timings.time("zhuo-sim", || crate::edge::zhuo_sim(image, &options.edge)))
+        }
+        Method::VarianceRatio => Ok(timings.time("variance-ratio", || {
+            crate::edge::variance_ratio(image, &options.edge)
+        })),
+        Method::Structure => Ok(timings.time("structure", || {
+            crate::edge::structure_guided(image, &options.edge)
+        })),
+        Method::Rtf | Method::Full => {
+            let model = model
+                .ok_or_else(|| DmeError::Config(format!("method '{method}' needs a model")))?;
+            model.estimate(image, timings)
+        }
+    }
+}
