@@ -2,5 +2,7 @@
 //! renderers (light-field refocusing, RGB-D layered rendering).
 
 pub mod manifest;
+pub mod realistic;
+pub mod synthetic;
 
 pub use manifest::{Dataset, Entry, Manifest};
