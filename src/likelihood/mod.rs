@@ -1,14 +1,27 @@
 //! Two-orientation localized-frequency likelihood (paper §3.1, SPEC §2) and its K-maxima
 //! feature (paper §3.2, SPEC §3).
 
+pub mod curve;
+pub mod gabor;
+pub mod noise;
+pub mod responses;
+pub mod spectra;
+#[cfg(test)]
+mod tests;
+
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::error::Result;
+use crate::error::{DmeError, Result};
 use crate::plane::Plane;
 use crate::timings::Timings;
 
+use curve::{FixedPoint, SubsetTables, LANES};
+use gabor::GaborBank;
+use responses::{BandPass, SubsetPlan};
+
 /// Gradient orientations used by the likelihood.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Orientations {
     /// ML_1ori: ∇0° with all filters.
@@ -18,7 +31,7 @@ pub enum Orientations {
 }
 
 /// Where the diagonal filters (|a1| = |a2|) go in the two-orientation likelihood.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Diagonals {
     /// In both subsets (default).
@@ -57,7 +70,9 @@ impl Default for LikelihoodConfig {
             orientations: Orientations::Two,
             diagonals: Diagonals::Both,
             noise_sigma: None,
-            max_iterations: 10,
+            // SPEC §2 allows up to 10; warm-started from the previous radius, 3 give the same
+            // ML accuracy (SPEC's measurement) at a third of the cost.
+            max_iterations: 3,
             tolerance: 1e-4,
         }
     }
@@ -73,15 +88,331 @@ pub struct Feature {
     pub noise_sigma: f32,
 }
 
+/// Smallest image side accepted; smaller images are refused (larger ones smaller than the
+/// window are mirror-padded, as at every border).
+pub const MIN_SIDE: usize = 8;
+
+impl LikelihoodConfig {
+    /// The radius grid r_min, r_min + step, …, r_max.
+    pub fn radii(&self) -> Vec<f32> {
+        let n = ((self.r_max - self.r_min) / self.r_step).round() as usize + 1;
+        (0..n)
+            .map(|i| (self.r_min + i as f32 * self.r_step).min(self.r_max))
+            .collect()
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        if self.window < 5 || self.window.is_multiple_of(2) {
+            return Err(DmeError::Config(format!(
+                "window N = {} must be odd and at least 5",
+                self.window
+            )));
+        }
+        let grid_ok = self.r_step > 0.0 && self.r_min >= 0.5 && self.r_max > self.r_min;
+        if !grid_ok {
+            return Err(DmeError::Config(format!(
+                "radius grid {}..{} step {} must have 0.5 <= r_min < r_max and step > 0",
+                self.r_min, self.r_max, self.r_step
+            )));
+        }
+        if self.radii().len() < 2 {
+            return Err(DmeError::Config(
+                "the radius grid needs at least two radii".into(),
+            ));
+        }
+        if self.k == 0 {
+            return Err(DmeError::Config("K must be at least 1".into()));
+        }
+        if let Some(s) = self.noise_sigma {
+            if s.is_nan() || s < 0.0 || s.is_infinite() {
+                return Err(DmeError::Config(format!(
+                    "noise sigma {s} must be finite and >= 0"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Output pixels per band: bounds the memory of the horizontal pass for large images.
+const BAND_PIXELS: usize = 1 << 20;
+
+/// Compute the K-maxima feature of a luminance image (values in [0, 1]).
 pub fn compute_feature(
     image: &Plane,
     cfg: &LikelihoodConfig,
-    _timings: &mut Timings,
+    timings: &mut Timings,
 ) -> Result<Feature> {
-    let k = cfg.k.max(1);
+    let band_rows = (BAND_PIXELS / image.width.max(1)).max(16);
+    compute_feature_banded(image, cfg, band_rows, timings)
+}
+
+/// [`compute_feature`] with an explicit band height (rows processed together).
+pub fn compute_feature_banded(
+    image: &Plane,
+    cfg: &LikelihoodConfig,
+    band_rows: usize,
+    timings: &mut Timings,
+) -> Result<Feature> {
+    cfg.validate()?;
+    let (w, h) = (image.width, image.height);
+    if w < MIN_SIDE || h < MIN_SIDE {
+        return Err(DmeError::ImageSize {
+            width: w,
+            height: h,
+            message: format!(
+                "too small: the likelihood needs at least {MIN_SIDE}×{MIN_SIDE} pixels"
+            ),
+        });
+    }
+    let sigma = match cfg.noise_sigma {
+        Some(s) => s.max(noise::FLOOR),
+        None => timings.time("noise estimate", || noise::estimate_noise_sigma(image)),
+    };
+    let radii = cfg.radii();
+    let bank = GaborBank::new(cfg.window, cfg.orientations, cfg.diagonals);
+    let spectra = timings.time("spectra", || {
+        spectra::spectra_for(&bank, cfg.orientations, cfg.diagonals, &radii)
+    });
+    let plans: Vec<SubsetPlan> = bank
+        .subsets
+        .iter()
+        .map(|s| SubsetPlan::new(&bank, s))
+        .collect();
+    let tables: Vec<SubsetTables> = spectra
+        .subsets
+        .iter()
+        .map(|s| SubsetTables {
+            blur: &s.blur,
+            noise: s.noise.iter().map(|b| b * sigma * sigma).collect(),
+        })
+        .collect();
+    let grads: Vec<Plane> = timings.time("gradients", || {
+        plans
+            .iter()
+            .map(|p| responses::gradient(image, p.gradient))
+            .collect()
+    });
+    let fp = FixedPoint {
+        max_iterations: cfg.max_iterations.max(1),
+        tolerance: cfg.tolerance,
+    };
+    let k = cfg.k;
+    let mut radii_out = vec![Plane::new(w, h); k];
+    let mut rel_out = vec![Plane::new(w, h); k];
+    let band_rows = band_rows.clamp(1, h);
+    let use_fma = fma_available();
+    let mut y0 = 0;
+    while y0 < h {
+        let y1 = (y0 + band_rows).min(h);
+        let passes: Vec<BandPass> = timings.time("filter responses", || {
+            plans
+                .par_iter()
+                .zip(&grads)
+                .map(|(plan, g)| {
+                    responses::horizontal_pass_dispatch(g, plan, bank.half, y0, y1, use_fma)
+                })
+                .collect()
+        });
+        let rows: Vec<RowFeature> = timings.time("likelihood curves", || {
+            (0..y1 - y0)
+                .into_par_iter()
+                .map_init(
+                    || RowScratch::new(w, &plans, radii.len()),
+                    |scratch, r| {
+                        let mut out = RowFeature::new(w, k);
+                        if use_fma {
+                            // SAFETY: the CPU supports AVX2 and FMA (checked at run time).
+                            unsafe {
+                                row_feature_fma(
+                                    &passes, &plans, &tables, &radii, fp, r, scratch, &mut out,
+                                )
+                            }
+                        } else {
+                            row_feature::<false>(
+                                &passes, &plans, &tables, &radii, fp, r, scratch, &mut out,
+                            )
+                        }
+                        out
+                    },
+                )
+                .collect()
+        });
+        for (r, row) in rows.into_iter().enumerate() {
+            let y = y0 + r;
+            for c in 0..k {
+                radii_out[c]
+                    .row_mut(y)
+                    .copy_from_slice(&row.radii[c * w..(c + 1) * w]);
+                rel_out[c]
+                    .row_mut(y)
+                    .copy_from_slice(&row.rel[c * w..(c + 1) * w]);
+            }
+        }
+        y0 = y1;
+    }
     Ok(Feature {
-        radii: vec![Plane::filled(image.width, image.height, 0.5); k],
-        rel_loglik: vec![Plane::new(image.width, image.height); k],
-        noise_sigma: 0.0,
+        radii: radii_out,
+        rel_loglik: rel_out,
+        noise_sigma: sigma,
     })
+}
+
+fn fma_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+struct RowScratch {
+    /// Responses per subset, per filter, per pixel.
+    p: Vec<Vec<Vec<f32>>>,
+    acc_re: Vec<f32>,
+    acc_im: Vec<f32>,
+    chunk_p: Vec<[f32; LANES]>,
+    curve: Vec<[f32; LANES]>,
+    lane_curve: Vec<f32>,
+    maxima: Vec<(f32, f32)>,
+}
+
+impl RowScratch {
+    fn new(w: usize, plans: &[SubsetPlan], n_radii: usize) -> RowScratch {
+        let max_filters = plans.iter().map(|p| p.filters.len()).max().unwrap_or(0);
+        RowScratch {
+            p: plans
+                .iter()
+                .map(|p| vec![vec![0f32; w]; p.filters.len()])
+                .collect(),
+            acc_re: vec![0f32; w],
+            acc_im: vec![0f32; w],
+            chunk_p: vec![[0f32; LANES]; max_filters],
+            curve: vec![[0f32; LANES]; n_radii],
+            lane_curve: vec![0f32; n_radii],
+            maxima: Vec::new(),
+        }
+    }
+}
+
+/// K radii and K relative log-likelihoods for one image row, channel-major.
+struct RowFeature {
+    radii: Vec<f32>,
+    rel: Vec<f32>,
+}
+
+impl RowFeature {
+    fn new(w: usize, k: usize) -> RowFeature {
+        RowFeature {
+            radii: vec![0f32; w * k],
+            rel: vec![0f32; w * k],
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn row_feature_fma(
+    passes: &[BandPass],
+    plans: &[SubsetPlan],
+    tables: &[SubsetTables],
+    radii: &[f32],
+    fp: FixedPoint,
+    r: usize,
+    scratch: &mut RowScratch,
+    out: &mut RowFeature,
+) {
+    row_feature::<true>(passes, plans, tables, radii, fp, r, scratch, out)
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+#[allow(clippy::too_many_arguments)]
+unsafe fn row_feature_fma(
+    passes: &[BandPass],
+    plans: &[SubsetPlan],
+    tables: &[SubsetTables],
+    radii: &[f32],
+    fp: FixedPoint,
+    r: usize,
+    scratch: &mut RowScratch,
+    out: &mut RowFeature,
+) {
+    row_feature::<false>(passes, plans, tables, radii, fp, r, scratch, out)
+}
+
+/// The feature of band-local row `r`: responses of every filter, then the curve and its maxima
+/// for each chunk of pixels.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn row_feature<const FMA: bool>(
+    passes: &[BandPass],
+    plans: &[SubsetPlan],
+    tables: &[SubsetTables],
+    radii: &[f32],
+    fp: FixedPoint,
+    r: usize,
+    scratch: &mut RowScratch,
+    out: &mut RowFeature,
+) {
+    let w = passes[0].width;
+    let k = out.radii.len() / w;
+    for (si, plan) in plans.iter().enumerate() {
+        for (fi, (col, tr, ti)) in plan.filters.iter().enumerate() {
+            responses::vertical_power::<FMA>(
+                &passes[si],
+                *col,
+                tr,
+                ti,
+                r,
+                &mut scratch.acc_re,
+                &mut scratch.acc_im,
+                &mut scratch.p[si][fi],
+            );
+        }
+    }
+    let mut x0 = 0;
+    while x0 < w {
+        let n_valid = LANES.min(w - x0);
+        for c in scratch.curve.iter_mut() {
+            *c = [0.0; LANES];
+        }
+        for (si, t) in tables.iter().enumerate() {
+            let nf = scratch.p[si].len();
+            for fi in 0..nf {
+                let src = &scratch.p[si][fi];
+                let dst = &mut scratch.chunk_p[fi];
+                for l in 0..LANES {
+                    // Lanes past the row's end repeat its last pixel; their results are dropped.
+                    dst[l] = src[x0 + l.min(n_valid - 1)];
+                }
+            }
+            if FMA {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: FMA is only true when AVX2 and FMA were detected at run time.
+                unsafe {
+                    curve::accumulate_subset_avx2(t, &scratch.chunk_p[..nf], fp, &mut scratch.curve)
+                };
+                #[cfg(not(target_arch = "x86_64"))]
+                curve::accumulate_subset::<FMA>(t, &scratch.chunk_p[..nf], fp, &mut scratch.curve);
+            } else {
+                curve::accumulate_subset::<FMA>(t, &scratch.chunk_p[..nf], fp, &mut scratch.curve);
+            }
+        }
+        for l in 0..n_valid {
+            for (j, c) in scratch.curve.iter().enumerate() {
+                scratch.lane_curve[j] = c[l];
+            }
+            curve::k_maxima(&scratch.lane_curve, radii, k, &mut scratch.maxima);
+            let best = scratch.maxima[0].1;
+            for (c, &(rad, ll)) in scratch.maxima.iter().enumerate() {
+                out.radii[c * w + x0 + l] = rad;
+                out.rel[c * w + x0 + l] = ll - best;
+            }
+        }
+        x0 += LANES;
+    }
 }

@@ -1,0 +1,238 @@
+//! Filter responses p_i[n] = |(f_i ⊗ y^∇)[n]|² for a band of rows, by separable filtering:
+//! every Gabor filter is g_{a1}[row] · g_{a2}[col], so one horizontal pass per distinct a2
+//! (shared by all filters with that a2) and one vertical pass per filter give the exact
+//! 2-D convolution with mirror padding. (SPEC §2 suggests FFT; the separable passes compute
+//! the same sums with ~10× less arithmetic at N = 41 and stream in bands, so no image-sized
+//! spectrum is held; `tests::separable_equals_direct_2d` pins the equivalence.)
+
+use crate::plane::{mirror_index, Plane};
+
+use super::gabor::{GaborBank, Gradient, Subset};
+
+/// The gradient of a luminance image with mirror padding: ∇0° = y[c] − y[c−1], ∇90° = y[r] − y[r−1].
+pub fn gradient(img: &Plane, g: Gradient) -> Plane {
+    let (w, h) = (img.width, img.height);
+    let mut out = Plane::new(w, h);
+    for y in 0..h {
+        for x in 0..w {
+            let prev = match g {
+                Gradient::Horizontal => img.get(mirror_index(x as isize - 1, w), y),
+                Gradient::Vertical => img.get(x, mirror_index(y as isize - 1, h)),
+            };
+            out.data[y * w + x] = img.get(x, y) - prev;
+        }
+    }
+    out
+}
+
+/// Taps and pass layout for one orientation subset.
+#[derive(Clone, Debug)]
+pub struct SubsetPlan {
+    pub gradient: Gradient,
+    /// Distinct column frequencies a2, with their 1-D taps (re, im).
+    pub col_taps: Vec<(Vec<f32>, Vec<f32>)>,
+    /// Per filter: index into `col_taps`, and its row taps (re, im).
+    pub filters: Vec<(usize, Vec<f32>, Vec<f32>)>,
+}
+
+impl SubsetPlan {
+    pub fn new(bank: &GaborBank, subset: &Subset) -> SubsetPlan {
+        let mut a2s: Vec<i32> = subset.filters.iter().map(|f| f.a2).collect();
+        a2s.sort();
+        a2s.dedup();
+        let col_taps = a2s.iter().map(|&a| bank.taps(a)).collect();
+        let filters = subset
+            .filters
+            .iter()
+            .map(|f| {
+                let (re, im) = bank.taps(f.a1);
+                (a2s.binary_search(&f.a2).unwrap(), re, im)
+            })
+            .collect();
+        SubsetPlan {
+            gradient: subset.gradient,
+            col_taps,
+            filters,
+        }
+    }
+}
+
+/// Horizontal-pass output for one band: per distinct a2, complex rows covering image rows
+/// `[y0 − half, y1 + half)` (mirrored at the image borders).
+pub struct BandPass {
+    pub width: usize,
+    pub rows: usize,
+    pub re: Vec<Vec<f32>>,
+    pub im: Vec<Vec<f32>>,
+}
+
+/// [`horizontal_pass`], compiled for AVX2 + FMA when `fma` (detected by the caller).
+pub fn horizontal_pass_dispatch(
+    grad: &Plane,
+    plan: &SubsetPlan,
+    half: usize,
+    y0: usize,
+    y1: usize,
+    fma: bool,
+) -> BandPass {
+    #[cfg(target_arch = "x86_64")]
+    if fma {
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn fast(
+            grad: &Plane,
+            plan: &SubsetPlan,
+            half: usize,
+            y0: usize,
+            y1: usize,
+        ) -> BandPass {
+            horizontal_pass(grad, plan, half, y0, y1)
+        }
+        // SAFETY: the caller detected AVX2 and FMA.
+        return unsafe { fast(grad, plan, half, y0, y1) };
+    }
+    let _ = fma;
+    horizontal_pass(grad, plan, half, y0, y1)
+}
+
+/// Horizontal pass of `grad` for output rows `[y0, y1)` with the column taps of `plan`.
+#[inline(always)]
+pub fn horizontal_pass(
+    grad: &Plane,
+    plan: &SubsetPlan,
+    half: usize,
+    y0: usize,
+    y1: usize,
+) -> BandPass {
+    let w = grad.width;
+    let rows = y1 - y0 + 2 * half;
+    let taps = 2 * half + 1;
+    let mut re = vec![vec![0f32; rows * w]; plan.col_taps.len()];
+    let mut im = vec![vec![0f32; rows * w]; plan.col_taps.len()];
+    let mut padded = vec![0f32; w + 2 * half];
+    for r in 0..rows {
+        let src_row = mirror_index(y0 as isize - half as isize + r as isize, grad.height);
+        let src = grad.row(src_row);
+        for (c, v) in padded.iter_mut().enumerate() {
+            *v = src[mirror_index(c as isize - half as isize, w)];
+        }
+        for (j, (tr, ti)) in plan.col_taps.iter().enumerate() {
+            let out_re = &mut re[j][r * w..(r + 1) * w];
+            let out_im = &mut im[j][r * w..(r + 1) * w];
+            // out[c] = Σ_t g[t]·padded[c + 2h − t]
+            for t in 0..taps {
+                let (gr, gi) = (tr[t], ti[t]);
+                let src = &padded[2 * half - t..2 * half - t + w];
+                for ((o_re, o_im), &s) in out_re.iter_mut().zip(out_im.iter_mut()).zip(src) {
+                    *o_re += gr * s;
+                    *o_im += gi * s;
+                }
+            }
+        }
+    }
+    BandPass {
+        width: w,
+        rows,
+        re,
+        im,
+    }
+}
+
+/// Vertical pass of one filter at band-local output row `r` (image row y0 + r): writes
+/// |response|² into `out` (length = width).
+#[inline(always)]
+pub fn vertical_power<const FMA: bool>(
+    pass: &BandPass,
+    col: usize,
+    tr: &[f32],
+    ti: &[f32],
+    r: usize,
+    acc_re: &mut [f32],
+    acc_im: &mut [f32],
+    out: &mut [f32],
+) {
+    let w = pass.width;
+    let taps = tr.len();
+    acc_re.fill(0.0);
+    acc_im.fill(0.0);
+    let (pre, pim) = (&pass.re[col], &pass.im[col]);
+    // Band-local source row for tap t: r + 2h − t, with 2h = taps − 1.
+    for t in 0..taps {
+        let row = r + taps - 1 - t;
+        let sre = &pre[row * w..(row + 1) * w];
+        let sim = &pim[row * w..(row + 1) * w];
+        let (gr, gi) = (tr[t], ti[t]);
+        for x in 0..w {
+            acc_re[x] = fmadd::<FMA>(gr, sre[x], fmadd::<FMA>(-gi, sim[x], acc_re[x]));
+            acc_im[x] = fmadd::<FMA>(gr, sim[x], fmadd::<FMA>(gi, sre[x], acc_im[x]));
+        }
+    }
+    for x in 0..w {
+        out[x] = fmadd::<FMA>(acc_re[x], acc_re[x], acc_im[x] * acc_im[x]);
+    }
+}
+
+#[inline(always)]
+pub fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{Diagonals, Orientations};
+    use super::*;
+
+    #[test]
+    fn separable_equals_direct_2d() {
+        let bank = GaborBank::new(11, Orientations::Two, Diagonals::Both);
+        let img = Plane::from_fn(17, 13, |x, y| {
+            ((x * 7 + y * 3) % 11) as f32 / 11.0 + 0.01 * (x * y) as f32
+        });
+        for subset in &bank.subsets {
+            let plan = SubsetPlan::new(&bank, subset);
+            let grad = gradient(&img, subset.gradient);
+            let half = bank.half;
+            let (y0, y1) = (3, 9);
+            let pass = horizontal_pass(&grad, &plan, half, y0, y1);
+            let w = img.width;
+            let (mut ar, mut ai, mut out) = (vec![0.0; w], vec![0.0; w], vec![0.0; w]);
+            for (fi, f) in subset.filters.iter().enumerate() {
+                let (col, tr, ti) = &plan.filters[fi];
+                let (r1, i1) = bank.taps(f.a1);
+                let (r2, i2) = bank.taps(f.a2);
+                for r in 0..y1 - y0 {
+                    vertical_power::<false>(&pass, *col, tr, ti, r, &mut ar, &mut ai, &mut out);
+                    let y = (y0 + r) as isize;
+                    for x in 0..w as isize {
+                        let (mut sr, mut si) = (0f64, 0f64);
+                        let h = half as isize;
+                        for ky in -h..=h {
+                            for kx in -h..=h {
+                                let (fr, fi_) = (
+                                    r1[(ky + h) as usize] as f64 * r2[(kx + h) as usize] as f64
+                                        - i1[(ky + h) as usize] as f64
+                                            * i2[(kx + h) as usize] as f64,
+                                    r1[(ky + h) as usize] as f64 * i2[(kx + h) as usize] as f64
+                                        + i1[(ky + h) as usize] as f64
+                                            * r2[(kx + h) as usize] as f64,
+                                );
+                                let v = grad.get_mirror(x - kx, y - ky) as f64;
+                                sr += fr * v;
+                                si += fi_ * v;
+                            }
+                        }
+                        let want = sr * sr + si * si;
+                        let got = out[x as usize] as f64;
+                        assert!(
+                            (got - want).abs() < 1e-4 * want.max(1e-3),
+                            "{f:?} ({x},{y}): {got} vs {want}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
