@@ -218,7 +218,11 @@ mod tests {
     fn disk_matches_fspecial_values() {
         // fspecial('disk', 1) in MATLAB: corners 0.0251, edges 0.1453, centre 0.3183 (= 1/π).
         let k = disk_kernel(1.0);
-        assert!((k.at(0, 0) - std::f32::consts::FRAC_1_PI).abs() < 2e-4, "{}", k.at(0, 0));
+        assert!(
+            (k.at(0, 0) - std::f32::consts::FRAC_1_PI).abs() < 2e-4,
+            "{}",
+            k.at(0, 0)
+        );
         assert!((k.at(1, 0) - 0.1453).abs() < 2e-4, "{}", k.at(1, 0));
         assert!((k.at(1, 1) - 0.0251).abs() < 2e-4, "{}", k.at(1, 1));
     }

@@ -1,0 +1,40 @@
+//! Likelihood stage on a 360×360 crop of the bundled photograph (the paper's realistic size).
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use dme::likelihood::{compute_feature, LikelihoodConfig, Orientations};
+use dme::Timings;
+
+fn crop_360() -> dme::Plane {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/coffee.png");
+    let img = dme::imageio::load_luminance(&path).unwrap();
+    img.crop(120, 20, 360, 360)
+}
+
+fn likelihood(c: &mut Criterion) {
+    let img = crop_360();
+    let mut g = c.benchmark_group("likelihood_360");
+    g.sample_size(10);
+    g.bench_function("ml_2oris_k1", |b| {
+        let cfg = LikelihoodConfig {
+            k: 1,
+            ..Default::default()
+        };
+        b.iter(|| compute_feature(&img, &cfg, &mut Timings::default()).unwrap())
+    });
+    g.bench_function("ml_1ori_k1", |b| {
+        let cfg = LikelihoodConfig {
+            k: 1,
+            orientations: Orientations::One,
+            ..Default::default()
+        };
+        b.iter(|| compute_feature(&img, &cfg, &mut Timings::default()).unwrap())
+    });
+    g.bench_function("feature_k5", |b| {
+        let cfg = LikelihoodConfig::default();
+        b.iter(|| compute_feature(&img, &cfg, &mut Timings::default()).unwrap())
+    });
+    g.finish();
+}
+
+criterion_group!(benches, likelihood);
+criterion_main!(benches);

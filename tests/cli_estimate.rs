@@ -1,0 +1,300 @@
+//! `dme estimate` end to end: formats, colour types, batch mode, and every kind of bad input.
+
+mod util;
+
+use util::*;
+
+#[test]
+fn estimates_every_output_format_and_a_preview() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.png");
+    textured_rgb(64, 48).save(&input).unwrap();
+    for ext in ["exr", "png", "npy"] {
+        let out = dir.path().join(format!("map.{ext}"));
+        let o = run(&[
+            "estimate",
+            input.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{ext}: {}", stderr(&o));
+        let map = dme::imageio::read_map(&out).unwrap();
+        assert_eq!((map.width, map.height), (64, 48));
+        assert!(
+            map.data
+                .iter()
+                .all(|r| r.is_finite() && (0.499..=6.001).contains(r)),
+            "{ext}"
+        );
+    }
+    let preview = dir.path().join("preview.png");
+    let out = dir.path().join("m.exr");
+    let o = run(&[
+        "estimate",
+        input.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--preview",
+        preview.to_str().unwrap(),
+        "--timings",
+        "--method",
+        "ml1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("likelihood curves"),
+        "timings per stage: {}",
+        stderr(&o)
+    );
+    let p = image::open(&preview).unwrap();
+    assert_eq!(p.width(), 64);
+    assert!(p.height() > 48, "the legend sits below the map");
+}
+
+#[test]
+fn reads_grey_rgba_16_bit_jpeg_and_tiff() {
+    let dir = tempfile::tempdir().unwrap();
+    let rgb = textured_rgb(40, 40);
+    let grey = image::DynamicImage::ImageRgb8(rgb.clone()).to_luma8();
+    let rgba = image::DynamicImage::ImageRgb8(rgb.clone()).to_rgba8();
+    let rgb16 = image::DynamicImage::ImageRgb8(rgb.clone()).to_rgb16();
+    let grey16 = image::DynamicImage::ImageRgb8(rgb.clone()).to_luma16();
+    let files = [
+        ("grey.png", image::DynamicImage::ImageLuma8(grey)),
+        ("rgba.png", image::DynamicImage::ImageRgba8(rgba)),
+        ("rgb16.png", image::DynamicImage::ImageRgb16(rgb16.clone())),
+        ("grey16.tif", image::DynamicImage::ImageLuma16(grey16)),
+        ("rgb.jpg", image::DynamicImage::ImageRgb8(rgb.clone())),
+        ("rgb16.tif", image::DynamicImage::ImageRgb16(rgb16)),
+    ];
+    for (name, img) in files {
+        let p = dir.path().join(name);
+        img.save(&p).unwrap();
+        let out = dir.path().join(format!("{name}.exr"));
+        let o = run(&["estimate", p.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        assert!(out.is_file(), "{name}");
+    }
+}
+
+#[test]
+fn grey_and_rgb_versions_of_an_image_give_the_same_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let grey =
+        image::GrayImage::from_fn(48, 48, |x, y| image::Luma([((x * 13 + y * 7) % 256) as u8]));
+    let rgb = image::DynamicImage::ImageLuma8(grey.clone()).to_rgb8();
+    let (gp, cp) = (dir.path().join("g.png"), dir.path().join("c.png"));
+    grey.save(&gp).unwrap();
+    rgb.save(&cp).unwrap();
+    let (go, co) = (dir.path().join("g.npy"), dir.path().join("c.npy"));
+    assert!(
+        run(&["estimate", gp.to_str().unwrap(), "-o", go.to_str().unwrap()])
+            .status
+            .success()
+    );
+    assert!(
+        run(&["estimate", cp.to_str().unwrap(), "-o", co.to_str().unwrap()])
+            .status
+            .success()
+    );
+    let (a, b) = (
+        dme::imageio::read_map(&go).unwrap(),
+        dme::imageio::read_map(&co).unwrap(),
+    );
+    let diff = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
+    assert!(diff < 1e-3, "grey = R = G = B luminance: {diff}");
+}
+
+/// Run a failing estimate: non-zero exit, one-line error naming `name_in_error`, no output left.
+fn assert_fails(args: &[&str], name_in_error: &str, reason: &str, dir: &std::path::Path) {
+    let before = listing(dir);
+    let o = run(args);
+    assert!(!o.status.success(), "should fail: {args:?}");
+    let err = stderr(&o);
+    let first = err
+        .lines()
+        .find(|l| l.starts_with("error:"))
+        .unwrap_or_else(|| panic!("no error line: {err}"));
+    assert!(
+        first.contains(name_in_error),
+        "error names the file: {first}"
+    );
+    assert!(
+        first.to_lowercase().contains(reason),
+        "error says '{reason}': {first}"
+    );
+    assert_eq!(listing(dir), before, "no partial output");
+}
+
+#[test]
+fn bad_inputs_fail_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = d.join("map.exr");
+    let out_s = out.to_str().unwrap();
+
+    assert_fails(
+        &[
+            "estimate",
+            d.join("missing.png").to_str().unwrap(),
+            "-o",
+            out_s,
+        ],
+        "missing.png",
+        "no such file",
+        d,
+    );
+
+    let text = d.join("notes.png");
+    std::fs::write(&text, "this is not an image").unwrap();
+    assert_fails(
+        &["estimate", text.to_str().unwrap(), "-o", out_s],
+        "notes.png",
+        "not an image",
+        d,
+    );
+
+    let empty = d.join("empty.png");
+    std::fs::write(&empty, b"").unwrap();
+    assert_fails(
+        &["estimate", empty.to_str().unwrap(), "-o", out_s],
+        "empty.png",
+        "empty",
+        d,
+    );
+
+    let good = d.join("good.png");
+    textured_rgb(64, 64).save(&good).unwrap();
+    let bytes = std::fs::read(&good).unwrap();
+    let truncated = d.join("truncated.png");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    assert_fails(
+        &["estimate", truncated.to_str().unwrap(), "-o", out_s],
+        "truncated.png",
+        "decode",
+        d,
+    );
+
+    let tiny = d.join("tiny.png");
+    textured_rgb(5, 30).save(&tiny).unwrap();
+    assert_fails(
+        &["estimate", tiny.to_str().unwrap(), "-o", out_s],
+        "tiny.png",
+        "at least 8×8",
+        d,
+    );
+
+    let g = good.to_str().unwrap();
+    assert_fails(
+        &["estimate", g, "-o", d.join("map.jpg").to_str().unwrap()],
+        "map.jpg",
+        "unknown extension",
+        d,
+    );
+    assert_fails(
+        &[
+            "estimate",
+            g,
+            "-o",
+            d.join("no/such/dir/map.exr").to_str().unwrap(),
+        ],
+        "map.exr",
+        "does not exist",
+        d,
+    );
+}
+
+#[test]
+fn unwritable_output_directory_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("good.png");
+    textured_rgb(32, 32).save(&good).unwrap();
+    let ro = dir.path().join("ro");
+    std::fs::create_dir(&ro).unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&ro, std::fs::Permissions::from_mode(0o555)).unwrap();
+    // root ignores permission bits: only assert when the directory really is read-only.
+    if std::fs::write(ro.join("probe"), b"x").is_ok() {
+        return;
+    }
+    let o = run(&[
+        "estimate",
+        good.to_str().unwrap(),
+        "-o",
+        ro.join("m.exr").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("m.exr"), "{}", stderr(&o));
+}
+
+#[test]
+fn flat_image_gives_a_nan_free_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let flat = dir.path().join("flat.png");
+    image::GrayImage::from_pixel(40, 30, image::Luma([128]))
+        .save(&flat)
+        .unwrap();
+    let out = dir.path().join("flat.npy");
+    let o = run(&[
+        "estimate",
+        flat.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let map = dme::imageio::read_map(&out).unwrap();
+    assert!(map.data.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn batch_reports_a_bad_file_and_finishes_the_rest() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, bad) = (
+        dir.path().join("a.png"),
+        dir.path().join("b.png"),
+        dir.path().join("bad.png"),
+    );
+    textured_rgb(32, 32).save(&a).unwrap();
+    textured_rgb(40, 32).save(&b).unwrap();
+    std::fs::write(&bad, "nope").unwrap();
+    let out = dir.path().join("maps");
+    std::fs::create_dir(&out).unwrap();
+    let o = run(&[
+        "estimate",
+        a.to_str().unwrap(),
+        bad.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--format",
+        "npy",
+    ]);
+    assert!(!o.status.success(), "one failure makes the exit non-zero");
+    assert!(stderr(&o).contains("bad.png"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("2 of 3"), "summary: {}", stderr(&o));
+    assert_eq!(listing(&out), vec!["a.npy", "b.npy"]);
+}
+
+#[test]
+fn readme_example_runs_on_the_bundled_photograph() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("coffee.exr");
+    let o = run(&[
+        "estimate",
+        fixture("coffee.png").to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let map = dme::imageio::read_exr(&out).unwrap();
+    assert_eq!((map.width, map.height), (600, 400));
+    // The cup (in focus) is sharper than the blurred background at the top of the picture.
+    let cup = map.crop(250, 200, 100, 80).mean();
+    let top = map.crop(0, 0, 600, 40).mean();
+    assert!(cup < top, "cup {cup} vs background {top}");
+}
