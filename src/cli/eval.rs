@@ -1,8 +1,209 @@
-//! `dme eval` (not implemented yet).
+//! `dme eval`: run methods over a dataset and print the paper's error tables.
+//!
+//! Structure: `run` resolves the dataset folder(s) and the shared settings, then hands each set
+//! to one evaluation flavour (today: defocus-map error, `eval_maps`). Further flavours
+//! (deblurring, blur detection) add their flags to `Args` and a branch in `run`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use dme::dataset::Dataset;
+use dme::eval::{evaluate, per_image_table, summary_table, EvalReport, Models};
+use dme::likelihood::LikelihoodConfig;
+use dme::rtf::Model;
+use dme::{EstimateOptions, Method};
 
 #[derive(clap::Args)]
-pub struct Args {}
+#[command(
+    after_long_help = "Prints a per-image table (rows = images, cells MAE/MSE, like the \
+paper's Tables 6-7) and one summary row per method (MAE mean/std, MSE mean/std as in Table 5, \
+plus the mean seconds per image). The std is the sample standard deviation (n - 1).\n\n\
+Examples:\n  dme eval --dataset synth/ --methods ml1,ml\n  \
+dme eval --dataset synth/ --split all --methods ml --window 31     (window ablation, Table 1)\n  \
+dme eval --realistic --json realistic.json\n  dme eval --realistic --noisy --methods ml,full"
+)]
+pub struct Args {
+    /// Dataset folder (with manifest.json). With --realistic: a folder holding clean/ and noisy/.
+    #[arg(long, required_unless_present = "realistic")]
+    dataset: Option<PathBuf>,
+    /// Split to evaluate: test, train, val, … or all [default: test; with --realistic: all].
+    #[arg(long)]
+    split: Option<String>,
+    /// Comma-separated methods: ml1, ml, rtf, full, zhuo-sim, variance-ratio, structure
+    /// [default: ml1,ml; with --realistic: every method whose model is available].
+    #[arg(long, value_parser = super::parse_methods)]
+    methods: Option<Vec<Method>>,
+    /// Write every per-image value, the summary and the settings as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Model for the rtf method (default: the model shipped inside dme).
+    #[arg(long)]
+    model_rtf: Option<PathBuf>,
+    /// Model for the full method (default: the model shipped inside dme).
+    #[arg(long)]
+    model_full: Option<PathBuf>,
+    /// Likelihood window size N (ML methods).
+    #[arg(long, default_value_t = 41)]
+    window: usize,
+    /// Radius grid step of the likelihood (ML methods).
+    #[arg(long, default_value_t = 0.1)]
+    r_step: f32,
+    /// Noise σ on [0, 1] intensities (default: estimated from each image).
+    #[arg(long)]
+    noise_sigma: Option<f32>,
+    /// Evaluate on the realistic set (the bundled one, built and cached on first use, or
+    /// --dataset): both its clean and noisy versions unless --clean or --noisy.
+    #[arg(long)]
+    realistic: bool,
+    /// With --realistic: only the noisy version.
+    #[arg(long, requires = "realistic", conflicts_with = "clean")]
+    noisy: bool,
+    /// With --realistic: only the clean version.
+    #[arg(long, requires = "realistic")]
+    clean: bool,
+    /// Print only the summary rows, not the per-image table.
+    #[arg(long)]
+    summary_only: bool,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'dme eval' is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let options = EstimateOptions {
+        likelihood: LikelihoodConfig {
+            window: args.window,
+            r_step: args.r_step,
+            noise_sigma: args.noise_sigma,
+            ..LikelihoodConfig::default()
+        },
+        ..EstimateOptions::default()
+    };
+    let sets = dataset_dirs(&args)?;
+    let (methods, models) = methods_and_models(&args)?;
+    let split = match args.split.as_deref() {
+        Some("all") => None,
+        Some(s) => Some(s.to_string()),
+        None if args.realistic => None,
+        None => Some("test".to_string()),
+    };
+    let mut reports: Vec<(String, EvalReport)> = Vec::new();
+    for (label, dir) in &sets {
+        let dataset = Dataset::open(dir)?;
+        let report = evaluate(
+            &dataset,
+            split.as_deref(),
+            &methods,
+            &options,
+            &models,
+            true,
+        )?;
+        print_report(label, &report, args.summary_only);
+        reports.push((label.clone(), report));
+    }
+    if let Some(path) = &args.json {
+        write_json(path, &reports)?;
+    }
+    Ok(())
+}
+
+/// The dataset folders to evaluate, each with a label for the printed tables.
+fn dataset_dirs(args: &Args) -> anyhow::Result<Vec<(String, PathBuf)>> {
+    if !args.realistic {
+        let dir = args.dataset.clone().expect("clap requires --dataset");
+        return Ok(vec![(String::new(), dir)]);
+    }
+    let base = match &args.dataset {
+        Some(d) => d.clone(),
+        None => dme::dataset::realistic::bundled_realistic_set(None)
+            .context("cannot build the bundled realistic set")?,
+    };
+    let versions: &[&str] = if args.noisy {
+        &["noisy"]
+    } else if args.clean {
+        &["clean"]
+    } else {
+        &["clean", "noisy"]
+    };
+    Ok(versions
+        .iter()
+        .map(|v| (v.to_string(), base.join(v)))
+        .collect())
+}
+
+/// The methods to run and the models they need. Explicitly requested methods must be runnable;
+/// the --realistic default skips the ones without a model, with a note.
+fn methods_and_models(args: &Args) -> anyhow::Result<(Vec<Method>, Models)> {
+    let wanted: Vec<Method> = match &args.methods {
+        Some(m) if m.is_empty() => bail!("--methods lists no method"),
+        Some(m) => m.clone(),
+        None if args.realistic => Method::ALL.to_vec(),
+        None => vec![Method::Ml1, Method::Ml],
+    };
+    let load = |path: &Option<PathBuf>, with_basis: bool| -> anyhow::Result<Option<Model>> {
+        match path {
+            Some(p) => Ok(Some(Model::load(p)?)),
+            None => Ok(Model::embedded(with_basis)),
+        }
+    };
+    let mut models = Models::default();
+    if wanted.contains(&Method::Rtf) {
+        models.rtf = load(&args.model_rtf, false)?;
+    }
+    if wanted.contains(&Method::Full) {
+        models.full = load(&args.model_full, true)?;
+    }
+    let mut methods = Vec::new();
+    for m in wanted {
+        if models.available(m) {
+            methods.push(m);
+        } else if args.methods.is_none() {
+            eprintln!(
+                "note: skipping method '{m}': no trained model is shipped or given (--model-{m})"
+            );
+        } else {
+            bail!("method '{m}' needs a trained model: none is shipped, give one with --model-{m}");
+        }
+    }
+    if methods.is_empty() {
+        bail!("no method can run");
+    }
+    Ok((methods, models))
+}
+
+fn print_report(label: &str, report: &EvalReport, summary_only: bool) {
+    let title = if label.is_empty() {
+        String::new()
+    } else {
+        format!(" [{label}]")
+    };
+    println!(
+        "{}{title}: split {}, {} images",
+        report.dataset,
+        report.split,
+        report.images.len()
+    );
+    if !summary_only {
+        println!();
+        print!("{}", per_image_table(report));
+    }
+    println!();
+    print!("{}", summary_table(report));
+    println!();
+}
+
+fn write_json(path: &Path, reports: &[(String, EvalReport)]) -> anyhow::Result<()> {
+    let value = if reports.len() == 1 {
+        serde_json::to_value(&reports[0].1)?
+    } else {
+        let sets: serde_json::Map<String, serde_json::Value> = reports
+            .iter()
+            .map(|(l, r)| Ok((l.clone(), serde_json::to_value(r)?)))
+            .collect::<anyhow::Result<_>>()?;
+        serde_json::json!({ "sets": sets })
+    };
+    let text = serde_json::to_string_pretty(&value)?;
+    dme::imageio::write_atomic(path, |w| {
+        use std::io::Write;
+        w.write_all(text.as_bytes())
+            .map_err(|e| dme::DmeError::output(path, e.to_string()))
+    })?;
+    Ok(())
 }

@@ -1,8 +1,113 @@
-//! `dme synth` (not implemented yet).
+//! `dme synth`: write the synthetic dataset (SPEC §6) or, with --realistic, the realistic one.
+
+use std::path::PathBuf;
+
+use anyhow::bail;
+use dme::dataset::realistic::{write_realistic_set, RealisticOptions};
+use dme::dataset::synthetic::{test_count_for, write_synthetic_set, SynthOptions};
 
 #[derive(clap::Args)]
-pub struct Args {}
+#[command(
+    after_long_help = "Writes DIR/manifest.json, DIR/images/<id>.png (blurred, 16-bit grey), \
+DIR/gt/<id>.exr (radius map) and DIR/sharp/<id>.png (the unblurred crop). Maps are uniform, \
+piecewise uniform (2-4 regions) or gradual, in equal numbers; radii in [0.5, 6] on a 0.05 grid. \
+The same --seed gives byte-identical files whatever the number of threads.\n\nExamples:\n  \
+dme synth --out synth/                                   (125 dead-leaves images, 100 train / 25 test)\n  \
+dme synth --out synth/ --sources ../shared/data/sharp/cbsd68 --noise 0.004\n  \
+dme synth --out big/ --sources ../shared/data/sharp --train 4000 --test 200\n  \
+dme synth --out realistic/ --realistic"
+)]
+pub struct Args {
+    /// Output folder (created if needed).
+    #[arg(long)]
+    out: PathBuf,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Number of images.
+    #[arg(long, default_value_t = 125)]
+    count: usize,
+    /// Side of the square images, in pixels.
+    #[arg(long, default_value_t = 239)]
+    size: usize,
+    /// Fraction of the images in the test split (stratified by map kind).
+    #[arg(long, default_value_t = 0.2)]
+    test_fraction: f64,
+    /// Number of training images (overrides --count and --test-fraction with --test).
+    #[arg(long)]
+    train: Option<usize>,
+    /// Number of test images.
+    #[arg(long)]
+    test: Option<usize>,
+    /// Standard deviation of added white noise, on [0, 1] intensities.
+    #[arg(long, default_value_t = 0.0)]
+    noise: f32,
+    /// Folder of sharp photographs (searched recursively for PNG/JPEG/TIFF); crops are screened
+    /// for sharpness. Default: procedural dead-leaves images.
+    #[arg(long)]
+    sources: Option<PathBuf>,
+    /// Write the realistic set (light-field / RGB-D defocus, clean and noisy) instead.
+    #[arg(long)]
+    realistic: bool,
+    /// With --realistic: HCI light-field scenes to refocus (default: the bundled RGB-D scenes).
+    #[arg(long, requires = "realistic")]
+    lightfield: Option<PathBuf>,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'dme synth' is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.realistic {
+        let opts = RealisticOptions {
+            seed: args.seed,
+            lightfield_dir: args.lightfield.clone(),
+            ..Default::default()
+        };
+        write_realistic_set(&args.out, &opts, true)?;
+        eprintln!(
+            "wrote {}/clean and {}/noisy",
+            args.out.display(),
+            args.out.display()
+        );
+        return Ok(());
+    }
+    let (count, test_count) = match (args.train, args.test) {
+        (Some(tr), Some(te)) => (tr + te, te),
+        (Some(tr), None) => {
+            if tr > args.count {
+                bail!("--train {tr} exceeds --count {}", args.count);
+            }
+            (args.count, args.count - tr)
+        }
+        (None, Some(te)) => (args.count, te),
+        (None, None) => {
+            if !(0.0..=1.0).contains(&args.test_fraction) {
+                bail!(
+                    "--test-fraction must be within [0, 1], got {}",
+                    args.test_fraction
+                );
+            }
+            (args.count, test_count_for(args.count, args.test_fraction))
+        }
+    };
+    let opts = SynthOptions {
+        seed: args.seed,
+        count,
+        test_count,
+        size: args.size,
+        noise_sigma: args.noise,
+        sources: args.sources.clone(),
+        ..SynthOptions::default()
+    };
+    let manifest = write_synthetic_set(&args.out, &opts, true)?;
+    let tests = manifest
+        .entries
+        .iter()
+        .filter(|e| e.split == "test")
+        .count();
+    eprintln!(
+        "wrote {} images ({} train, {tests} test) to {}",
+        manifest.entries.len(),
+        manifest.entries.len() - tests,
+        args.out.display()
+    );
+    Ok(())
 }

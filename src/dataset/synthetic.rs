@@ -1,1 +1,0 @@
-//! Synthetic dataset generator (SPEC §6). (Stub: filled in by the dataset work.)

@@ -1,0 +1,330 @@
+//! Synthetic dataset generator (SPEC §6, paper §4.1): sharp grey crops (photographs screened
+//! for sharpness, or procedural dead leaves), a ground-truth defocus map of one of three kinds,
+//! a per-pixel gather disk blur, optional white noise; written as a [`Dataset`] folder.
+//!
+//! Layout written: `manifest.json`, `images/<id>.png` (blurred input, 16-bit grey PNG),
+//! `gt/<id>.exr` (radius map, the quantised radii the blur used), `sharp/<id>.png` (the
+//! unblurred crop, 16-bit, exactly the blur's input). Image `i` draws all its randomness from
+//! its own ChaCha8 stream `i` of the seed, so the output does not depend on thread count.
+//!
+//! [`Dataset`]: crate::dataset::Dataset
+
+pub mod blur;
+pub mod deadleaves;
+pub mod maps;
+pub mod sources;
+
+use std::path::{Path, PathBuf};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+
+use crate::dataset::manifest::{Dataset, Entry, Manifest, MANIFEST_VERSION};
+use crate::error::{DmeError, Result};
+use crate::plane::Plane;
+
+pub use blur::{gather_blur, DiskBank};
+pub use deadleaves::{dead_leaves, DeadLeavesConfig};
+pub use maps::{random_map, MapKind};
+pub use sources::{sharpness, ScreenConfig, SharpSources};
+
+#[derive(Clone, Debug)]
+pub struct SynthOptions {
+    pub seed: u64,
+    /// Number of images (paper: 125).
+    pub count: usize,
+    /// How many of them form the test split (paper: 25); the rest are "train".
+    pub test_count: usize,
+    /// Side of the square images (paper: 239).
+    pub size: usize,
+    /// σ of the added white noise on [0, 1] intensities (0 = none).
+    pub noise_sigma: f32,
+    /// Folder of sharp photographs; `None` = procedural dead leaves.
+    pub sources: Option<PathBuf>,
+    pub screen: ScreenConfig,
+    pub dead_leaves: DeadLeavesConfig,
+}
+
+impl Default for SynthOptions {
+    fn default() -> Self {
+        SynthOptions {
+            seed: 1,
+            count: 125,
+            test_count: 25,
+            size: 239,
+            noise_sigma: 0.0,
+            sources: None,
+            screen: ScreenConfig::default(),
+            dead_leaves: DeadLeavesConfig::default(),
+        }
+    }
+}
+
+/// Test images for a test fraction, rounded to the nearest count.
+pub fn test_count_for(count: usize, test_fraction: f64) -> usize {
+    ((count as f64 * test_fraction.clamp(0.0, 1.0)).round() as usize).min(count)
+}
+
+/// Kind and split of every image: kinds cycle uniform, piecewise, gradual (equal numbers, ±1);
+/// the test images are spread over the kinds in proportion (largest remainder), and within a
+/// kind they are its last images.
+pub fn plan(count: usize, test_count: usize) -> Vec<(MapKind, &'static str)> {
+    let kinds: Vec<MapKind> = (0..count).map(|i| MapKind::ALL[i % 3]).collect();
+    let per_kind: Vec<usize> = (0..3)
+        .map(|k| kinds.iter().filter(|&&m| m == MapKind::ALL[k]).count())
+        .collect();
+    let mut test: Vec<usize> = per_kind
+        .iter()
+        .map(|&n| n * test_count / count.max(1))
+        .collect();
+    let mut order: Vec<usize> = (0..3).collect();
+    // Largest remainder first; ties go to the earlier kind.
+    order.sort_by_key(|&k| std::cmp::Reverse((per_kind[k] * test_count) % count.max(1)));
+    let mut left = test_count - test.iter().sum::<usize>();
+    for &k in order.iter().cycle() {
+        if left == 0 {
+            break;
+        }
+        if test[k] < per_kind[k] {
+            test[k] += 1;
+            left -= 1;
+        }
+    }
+    let mut seen = [0usize; 3];
+    kinds
+        .into_iter()
+        .enumerate()
+        .map(|(i, kind)| {
+            let k = i % 3;
+            seen[k] += 1;
+            let split = if seen[k] > per_kind[k] - test[k] {
+                "test"
+            } else {
+                "train"
+            };
+            (kind, split)
+        })
+        .collect()
+}
+
+/// One generated sample, before it is written.
+pub struct Sample {
+    pub sharp: Plane,
+    pub blurred: Plane,
+    pub truth: Plane,
+    /// Where the sharp crop came from ("dead-leaves" or "file@x,y").
+    pub origin: String,
+}
+
+/// The random stream of image `index`: independent of every other image and of thread count.
+pub fn image_rng(seed: u64, index: usize) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(index as u64);
+    rng
+}
+
+/// Generate image `index` of the set (sharp source, map of `kind`, blur, noise).
+pub fn make_sample(
+    index: usize,
+    kind: MapKind,
+    opts: &SynthOptions,
+    sources: Option<&SharpSources>,
+) -> Result<Sample> {
+    let mut rng = image_rng(opts.seed, index);
+    let (sharp, origin) = match sources {
+        Some(src) => {
+            let (crop, path, (x, y)) = src.random_crop(opts.size, &opts.screen, &mut rng)?;
+            let rel = path.strip_prefix(&src.dir).unwrap_or(path);
+            (crop, format!("{}@{x},{y}", rel.display()))
+        }
+        None => (
+            dead_leaves(opts.size, &opts.dead_leaves, &mut rng),
+            "dead-leaves".to_string(),
+        ),
+    };
+    // Quantise the source as the PNG will store it, so sharp/<id>.png is exactly the blur input.
+    let sharp = sharp.map(|v| (v.clamp(0.0, 1.0) * 65535.0).round() / 65535.0);
+    let bank = DiskBank::standard();
+    let truth = random_map(kind, opts.size, bank, &mut rng);
+    let mut blurred = gather_blur(&sharp, &truth, bank);
+    if opts.noise_sigma > 0.0 {
+        let normal = Normal::new(0.0f32, opts.noise_sigma)
+            .map_err(|e| DmeError::Config(format!("noise sigma {}: {e}", opts.noise_sigma)))?;
+        for v in &mut blurred.data {
+            *v += normal.sample(&mut rng);
+        }
+    }
+    let blurred = blurred.map(|v| v.clamp(0.0, 1.0));
+    Ok(Sample {
+        sharp,
+        blurred,
+        truth,
+        origin,
+    })
+}
+
+fn validate(opts: &SynthOptions) -> Result<()> {
+    if opts.count == 0 {
+        return Err(DmeError::Config(
+            "the dataset needs at least one image".into(),
+        ));
+    }
+    if opts.test_count > opts.count {
+        return Err(DmeError::Config(format!(
+            "{} test images requested out of {}",
+            opts.test_count, opts.count
+        )));
+    }
+    if opts.size < 16 {
+        return Err(DmeError::Config(format!(
+            "image size {} is too small (at least 16)",
+            opts.size
+        )));
+    }
+    if !(opts.noise_sigma >= 0.0 && opts.noise_sigma.is_finite()) {
+        return Err(DmeError::Config(format!(
+            "noise sigma must be a finite number ≥ 0, got {}",
+            opts.noise_sigma
+        )));
+    }
+    Ok(())
+}
+
+fn create_dir(path: &Path) -> Result<()> {
+    std::fs::create_dir_all(path).map_err(|e| DmeError::output(path, e.to_string()))
+}
+
+/// Generate the whole set into `out` and write its manifest last (so a failed run leaves no
+/// manifest claiming files that are not there). Returns the manifest.
+pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> Result<Manifest> {
+    validate(opts)?;
+    let sources = opts
+        .sources
+        .as_deref()
+        .map(|d| SharpSources::load(d, opts.size))
+        .transpose()?;
+    for sub in ["", "images", "gt", "sharp"] {
+        create_dir(&out.join(sub))?;
+    }
+    let digits = (opts.count.max(1) as f64).log10().floor() as usize + 1;
+    let digits = digits.max(4);
+    let plan = plan(opts.count, opts.test_count);
+    let bar = progress_bar(progress, opts.count as u64, "synth");
+    let entries: Vec<Entry> = plan
+        .par_iter()
+        .enumerate()
+        .map(|(i, &(kind, split))| {
+            let id = format!("{:0digits$}", i + 1);
+            let sample = make_sample(i, kind, opts, sources.as_ref())?;
+            let image = format!("images/{id}.png");
+            let gt = format!("gt/{id}.exr");
+            let sharp = format!("sharp/{id}.png");
+            crate::imageio::write_grey_png(&out.join(&image), &sample.blurred, 16)?;
+            crate::imageio::write_exr(&out.join(&gt), &sample.truth)?;
+            crate::imageio::write_grey_png(&out.join(&sharp), &sample.sharp, 16)?;
+            bar.inc(1);
+            Ok(Entry {
+                id,
+                image,
+                ground_truth: gt,
+                kind: kind.name().to_string(),
+                split: split.to_string(),
+                sharp: Some(sharp),
+                noise_sigma: opts.noise_sigma,
+            })
+        })
+        .collect::<Result<_>>()?;
+    bar.finish_and_clear();
+    let source_name = match &opts.sources {
+        Some(d) => d.display().to_string(),
+        None => "dead-leaves".to_string(),
+    };
+    let manifest = Manifest {
+        version: MANIFEST_VERSION,
+        name: format!("synthetic ({source_name}, seed {})", opts.seed),
+        generator: serde_json::json!({
+            "program": "dme synth",
+            "dme_version": env!("CARGO_PKG_VERSION"),
+            "seed": opts.seed,
+            "count": opts.count,
+            "test_count": opts.test_count,
+            "size": opts.size,
+            "noise_sigma": opts.noise_sigma,
+            "sources": source_name,
+            "sources_too_small": sources.as_ref().map(|s| s.too_small),
+            "r_min": blur::R_MIN,
+            "r_max": blur::R_MAX,
+            "radius_quantum": blur::RADIUS_QUANTUM,
+            "blur": "per-pixel gather disk (fspecial-equivalent), mirror padding",
+            "images": "16-bit grey PNG",
+            "screen": if opts.sources.is_some() { serde_json::to_value(&opts.screen).ok() } else { None },
+            "dead_leaves": if opts.sources.is_none() { serde_json::to_value(&opts.dead_leaves).ok() } else { None },
+        }),
+        entries,
+    };
+    Dataset::write_manifest(out, &manifest)?;
+    Ok(manifest)
+}
+
+/// A progress bar on stderr, hidden when `show` is false or stderr is not a terminal.
+pub(crate) fn progress_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !show || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{prefix} [{bar:40}] {pos}/{len} {elapsed_precise} (eta {eta})",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_prefix(what.to_string());
+    bar
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    #[test]
+    fn plan_is_balanced_and_stratified() {
+        let p = plan(125, 25);
+        let count = |k: MapKind, s: &str| p.iter().filter(|&&(m, t)| m == k && t == s).count();
+        let tests: Vec<usize> = MapKind::ALL.iter().map(|&k| count(k, "test")).collect();
+        assert_eq!(tests.iter().sum::<usize>(), 25);
+        assert!(tests.iter().all(|&t| t == 8 || t == 9), "{tests:?}");
+        let totals: Vec<usize> = MapKind::ALL
+            .iter()
+            .map(|&k| count(k, "test") + count(k, "train"))
+            .collect();
+        assert_eq!(totals, vec![42, 42, 41]);
+        // Degenerate splits.
+        assert!(plan(6, 0).iter().all(|&(_, s)| s == "train"));
+        assert!(plan(6, 6).iter().all(|&(_, s)| s == "test"));
+        assert_eq!(plan(6, 3).iter().filter(|&&(_, s)| s == "test").count(), 3);
+    }
+
+    #[test]
+    fn per_image_streams_differ_and_repeat() {
+        let a: u64 = image_rng(5, 0).random();
+        let b: u64 = image_rng(5, 1).random();
+        let c: u64 = image_rng(5, 0).random();
+        assert_ne!(a, b);
+        assert_eq!(a, c);
+    }
+
+    #[test]
+    fn sample_truth_is_what_the_blur_used() {
+        let opts = SynthOptions {
+            size: 40,
+            ..SynthOptions::default()
+        };
+        let s = make_sample(0, MapKind::Uniform, &opts, None).unwrap();
+        let r = s.truth.get(0, 0);
+        let again = gather_blur(&s.sharp, &Plane::filled(40, 40, r), DiskBank::standard());
+        assert_eq!(again, s.blurred);
+    }
+}

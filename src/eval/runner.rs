@@ -1,0 +1,213 @@
+//! Run methods over a dataset split and collect per-image errors and timings.
+
+use std::path::Path;
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::metrics::{map_errors, mean_std};
+use crate::dataset::{Dataset, Entry};
+use crate::error::{DmeError, Result};
+use crate::pipeline::{estimate, EstimateOptions, Method};
+use crate::rtf::Model;
+use crate::timings::Timings;
+
+/// The RTF models the `rtf` and `full` methods run with.
+#[derive(Clone, Debug, Default)]
+pub struct Models {
+    pub rtf: Option<Model>,
+    pub full: Option<Model>,
+}
+
+impl Models {
+    pub fn get(&self, method: Method) -> Option<&Model> {
+        match method {
+            Method::Rtf => self.rtf.as_ref(),
+            Method::Full => self.full.as_ref(),
+            _ => None,
+        }
+    }
+
+    /// Whether `method` can run: it needs no model, or its model is present.
+    pub fn available(&self, method: Method) -> bool {
+        !method.needs_model() || self.get(method).is_some()
+    }
+}
+
+/// One method on one image.
+#[derive(Clone, Debug, Serialize)]
+pub struct MethodRun {
+    pub method: Method,
+    pub mae: f64,
+    pub mse: f64,
+    /// Wall-clock seconds of `estimate` (image loading excluded).
+    pub seconds: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ImageResult {
+    pub id: String,
+    pub kind: String,
+    /// In the order of [`EvalReport::methods`].
+    pub runs: Vec<MethodRun>,
+}
+
+/// The paper's Table 5 row of one method, plus its mean time per image.
+#[derive(Clone, Debug, Serialize)]
+pub struct MethodSummary {
+    pub method: Method,
+    pub paper_name: String,
+    pub images: usize,
+    pub mae_mean: f64,
+    pub mae_std: f64,
+    pub mse_mean: f64,
+    pub mse_std: f64,
+    pub seconds_mean: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalReport {
+    /// Dataset folder and manifest name.
+    pub dataset: String,
+    pub name: String,
+    /// Split evaluated ("all" for every entry).
+    pub split: String,
+    pub methods: Vec<Method>,
+    /// Likelihood settings used by the ML methods (RTF models carry their own).
+    pub likelihood: crate::likelihood::LikelihoodConfig,
+    pub images: Vec<ImageResult>,
+    pub summary: Vec<MethodSummary>,
+}
+
+/// Evaluate `methods` on the entries of `split` (`None` = all). Images run in parallel; the
+/// result is in manifest order whatever the thread count.
+pub fn evaluate(
+    dataset: &Dataset,
+    split: Option<&str>,
+    methods: &[Method],
+    options: &EstimateOptions,
+    models: &Models,
+    progress: bool,
+) -> Result<EvalReport> {
+    if methods.is_empty() {
+        return Err(DmeError::Config("no methods to evaluate".into()));
+    }
+    if let Some(m) = methods.iter().find(|m| !models.available(**m)) {
+        return Err(DmeError::Config(format!(
+            "method '{m}' needs a trained model, and none was given or shipped"
+        )));
+    }
+    let entries: Vec<&Entry> = dataset.split(split).collect();
+    if entries.is_empty() {
+        let mut splits: Vec<&str> = dataset
+            .manifest
+            .entries
+            .iter()
+            .map(|e| e.split.as_str())
+            .collect();
+        splits.sort();
+        splits.dedup();
+        return Err(DmeError::dataset(
+            dataset.dir.join(crate::dataset::manifest::MANIFEST_FILE),
+            format!(
+                "no images in split '{}' (splits present: {})",
+                split.unwrap_or("all"),
+                if splits.is_empty() {
+                    "none".to_string()
+                } else {
+                    splits.join(", ")
+                }
+            ),
+        ));
+    }
+    let bar = crate::dataset::synthetic::progress_bar(progress, entries.len() as u64, "eval");
+    let images: Vec<ImageResult> = entries
+        .par_iter()
+        .map(|e| {
+            let r = evaluate_image(dataset, e, methods, options, models);
+            bar.inc(1);
+            r
+        })
+        .collect::<Result<_>>()?;
+    bar.finish_and_clear();
+    let summary = methods
+        .iter()
+        .enumerate()
+        .map(|(j, &method)| {
+            let col = |f: fn(&MethodRun) -> f64| -> Vec<f64> {
+                images.iter().map(|im| f(&im.runs[j])).collect()
+            };
+            let (mae_mean, mae_std) = mean_std(&col(|r| r.mae));
+            let (mse_mean, mse_std) = mean_std(&col(|r| r.mse));
+            let (seconds_mean, _) = mean_std(&col(|r| r.seconds));
+            MethodSummary {
+                method,
+                paper_name: method.paper_name().to_string(),
+                images: images.len(),
+                mae_mean,
+                mae_std,
+                mse_mean,
+                mse_std,
+                seconds_mean,
+            }
+        })
+        .collect();
+    Ok(EvalReport {
+        dataset: dataset.dir.display().to_string(),
+        name: dataset.manifest.name.clone(),
+        split: split.unwrap_or("all").to_string(),
+        methods: methods.to_vec(),
+        likelihood: options.likelihood.clone(),
+        images,
+        summary,
+    })
+}
+
+fn evaluate_image(
+    dataset: &Dataset,
+    entry: &Entry,
+    methods: &[Method],
+    options: &EstimateOptions,
+    models: &Models,
+) -> Result<ImageResult> {
+    let image_path = dataset.image_path(entry);
+    let image = crate::imageio::load_luminance(&image_path)?;
+    let truth = dataset.ground_truth(entry)?;
+    let gt_path = dataset.dir.join(&entry.ground_truth);
+    if !truth.same_size(&image) {
+        return Err(DmeError::dataset(
+            &gt_path,
+            format!(
+                "ground truth is {}×{} but image {} is {}×{}",
+                truth.width, truth.height, entry.image, image.width, image.height
+            ),
+        ));
+    }
+    let runs = methods
+        .iter()
+        .map(|&method| {
+            let mut timings = Timings::default();
+            let start = Instant::now();
+            let map = estimate(&image, method, options, models.get(method), &mut timings)
+                .map_err(|e| method_error(&image_path, method, e))?;
+            let seconds = start.elapsed().as_secs_f64();
+            let err = map_errors(&map, &truth).map_err(|e| method_error(&image_path, method, e))?;
+            Ok(MethodRun {
+                method,
+                mae: err.mae,
+                mse: err.mse,
+                seconds,
+            })
+        })
+        .collect::<Result<_>>()?;
+    Ok(ImageResult {
+        id: entry.id.clone(),
+        kind: entry.kind.clone(),
+        runs,
+    })
+}
+
+fn method_error(image: &Path, method: Method, e: DmeError) -> DmeError {
+    DmeError::input(image, format!("method '{method}': {e}"))
+}

@@ -1,0 +1,119 @@
+//! Plain-text (Markdown) tables in the paper's layouts: per image × method "MAE/MSE" cells
+//! (Tables 6–7) and per-method mean / std rows (Table 5).
+
+use super::runner::EvalReport;
+
+/// Rows = images, columns = methods, cells "MAE/MSE" with three decimals.
+pub fn per_image_table(report: &EvalReport) -> String {
+    let mut header = vec!["Image".to_string()];
+    header.extend(report.methods.iter().map(|m| m.paper_name().to_string()));
+    let rows: Vec<Vec<String>> = report
+        .images
+        .iter()
+        .map(|im| {
+            let mut row = vec![format!("{} ({})", im.id, im.kind)];
+            row.extend(im.runs.iter().map(|r| format!("{:.3}/{:.3}", r.mae, r.mse)));
+            row
+        })
+        .collect();
+    markdown(&header, &rows)
+}
+
+/// One row per method: MAE mean / std, MSE mean / std, mean seconds per image.
+pub fn summary_table(report: &EvalReport) -> String {
+    let header: Vec<String> = [
+        "Method", "MAE mean", "MAE std", "MSE mean", "MSE std", "s/image",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let rows: Vec<Vec<String>> = report
+        .summary
+        .iter()
+        .map(|s| {
+            vec![
+                s.paper_name.clone(),
+                format!("{:.3}", s.mae_mean),
+                format!("{:.3}", s.mae_std),
+                format!("{:.3}", s.mse_mean),
+                format!("{:.3}", s.mse_std),
+                format!("{:.3}", s.seconds_mean),
+            ]
+        })
+        .collect();
+    markdown(&header, &rows)
+}
+
+/// A Markdown table with padded columns (readable as plain text too).
+fn markdown(header: &[String], rows: &[Vec<String>]) -> String {
+    let cols = header.len();
+    let mut width: Vec<usize> = header.iter().map(|h| h.chars().count()).collect();
+    for row in rows {
+        for (c, cell) in row.iter().enumerate().take(cols) {
+            width[c] = width[c].max(cell.chars().count());
+        }
+    }
+    let line = |cells: &[String]| -> String {
+        let parts: Vec<String> = cells
+            .iter()
+            .zip(&width)
+            .map(|(c, &w)| format!("{c}{}", " ".repeat(w - c.chars().count())))
+            .collect();
+        format!("| {} |\n", parts.join(" | "))
+    };
+    let mut out = line(header);
+    let rule: Vec<String> = width.iter().map(|&w| "-".repeat(w)).collect();
+    out.push_str(&format!("|-{}-|\n", rule.join("-|-")));
+    for row in rows {
+        out.push_str(&line(row));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::runner::{ImageResult, MethodRun, MethodSummary};
+    use crate::Method;
+
+    #[test]
+    fn tables_have_one_row_per_image_and_method() {
+        let run = |method, mae, mse| MethodRun {
+            method,
+            mae,
+            mse,
+            seconds: 0.5,
+        };
+        let report = EvalReport {
+            dataset: "d".into(),
+            name: "n".into(),
+            split: "test".into(),
+            methods: vec![Method::Ml1, Method::Ml],
+            likelihood: Default::default(),
+            images: vec![ImageResult {
+                id: "0001".into(),
+                kind: "uniform".into(),
+                runs: vec![run(Method::Ml1, 0.4414, 0.2761), run(Method::Ml, 0.3, 0.2)],
+            }],
+            summary: vec![MethodSummary {
+                method: Method::Ml,
+                paper_name: "ML_2oris".into(),
+                images: 1,
+                mae_mean: 0.3,
+                mae_std: 0.0,
+                mse_mean: 0.2,
+                mse_std: 0.0,
+                seconds_mean: 0.5,
+            }],
+        };
+        let t = per_image_table(&report);
+        assert!(t.contains("ML_1ori") && t.contains("ML_2oris"));
+        assert!(
+            t.contains("| 0001 (uniform) | 0.441/0.276 | 0.300/0.200"),
+            "{t}"
+        );
+        assert_eq!(t.lines().count(), 3);
+        let s = summary_table(&report);
+        assert!(s.contains("| ML_2oris | 0.300    | 0.000"), "{s}");
+    }
+}

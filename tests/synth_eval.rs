@@ -1,0 +1,296 @@
+//! `dme synth` and `dme eval` through the real binary: determinism, layout, tables, and every
+//! kind of bad input giving a one-line error and a non-zero exit.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn dme(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dme"))
+        .args(args)
+        .output()
+        .expect("run dme")
+}
+
+fn synth(out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["synth", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    dme(&args)
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Every file under `dir`, relative, sorted, with its bytes.
+fn tree(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    fn walk(root: &Path, dir: &Path, out: &mut Vec<(PathBuf, Vec<u8>)>) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                let rel = p.strip_prefix(root).unwrap().to_path_buf();
+                out.push((rel, std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(dir, dir, &mut out);
+    out.sort();
+    out
+}
+
+fn assert_one_line_error(o: &Output, needle: &str) {
+    assert!(
+        !o.status.success(),
+        "expected failure, stdout: {}",
+        stdout(o)
+    );
+    let e = stderr(o);
+    let lines: Vec<&str> = e.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "not one line: {e}");
+    assert!(lines[0].starts_with("error: "), "{e}");
+    assert!(e.contains(needle), "'{needle}' not in: {e}");
+}
+
+#[test]
+fn same_seed_gives_identical_files_and_another_seed_does_not() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b, c) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("c"),
+    );
+    for (dir, seed) in [(&a, "5"), (&b, "5"), (&c, "6")] {
+        let o = synth(
+            dir,
+            &[
+                "--count", "6", "--size", "64", "--seed", seed, "--noise", "0.01",
+            ],
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let (ta, tb, tc) = (tree(&a), tree(&b), tree(&c));
+    // manifest + 6 × (image, gt, sharp).
+    assert_eq!(ta.len(), 1 + 6 * 3);
+    assert_eq!(ta, tb);
+    let differing = ta.iter().zip(&tc).filter(|(x, y)| x.1 != y.1).count();
+    assert!(differing >= 6 * 3, "seed 6 should change every image file");
+}
+
+#[test]
+fn manifest_has_kinds_splits_and_noise() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("set");
+    let o = synth(
+        &out,
+        &[
+            "--count", "9", "--size", "48", "--test", "3", "--noise", "0.02",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ds = dme::dataset::Dataset::open(&out).unwrap();
+    let m = &ds.manifest;
+    assert_eq!(m.entries.len(), 9);
+    for kind in ["uniform", "piecewise", "gradual"] {
+        let of_kind: Vec<_> = m.entries.iter().filter(|e| e.kind == kind).collect();
+        assert_eq!(of_kind.len(), 3);
+        let tests = of_kind.iter().filter(|e| e.split == "test").count();
+        assert_eq!(tests, 1, "not stratified");
+    }
+    assert!(m
+        .entries
+        .iter()
+        .all(|e| e.noise_sigma == 0.02 && e.sharp.is_some()));
+    assert_eq!(m.generator["seed"], 1);
+    for e in &m.entries {
+        let gt = ds.ground_truth(e).unwrap();
+        let (lo, hi) = gt.min_max();
+        assert!(lo >= 0.5 && hi <= 6.0);
+        let img = dme::imageio::load_image(&ds.image_path(e)).unwrap();
+        assert!(img.is_grey() && img.bit_depth == 16 && img.width() == 48);
+    }
+}
+
+#[test]
+fn synth_from_a_source_folder_and_screening() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("src");
+    let nested = root.join("nested");
+    std::fs::create_dir_all(&nested).unwrap();
+    // A textured sharp photograph stand-in (RGB, 8-bit) in a nested folder.
+    let img = image::RgbImage::from_fn(90, 80, |x, y| {
+        let v = (((x / 3 + y / 4) % 2) * 140 + (x * 37 + y * 11) % 60) as u8;
+        image::Rgb([v, v / 2 + 60, 255 - v])
+    });
+    img.save(nested.join("photo.png")).unwrap();
+    let out = tmp.path().join("set");
+    let o = synth(
+        &out,
+        &[
+            "--count",
+            "3",
+            "--size",
+            "40",
+            "--sources",
+            root.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m = dme::dataset::Dataset::open(&out).unwrap().manifest;
+    assert_eq!(m.generator["sources"], root.display().to_string());
+
+    // A flat photograph never passes the sharpness screen.
+    let flat = tmp.path().join("flat");
+    std::fs::create_dir_all(&flat).unwrap();
+    image::GrayImage::from_pixel(80, 80, image::Luma([90]))
+        .save(flat.join("f.png"))
+        .unwrap();
+    let o = synth(
+        &tmp.path().join("x"),
+        &[
+            "--count",
+            "1",
+            "--size",
+            "40",
+            "--sources",
+            flat.to_str().unwrap(),
+        ],
+    );
+    assert_one_line_error(&o, "sharpness screen");
+}
+
+#[test]
+fn synth_bad_inputs_are_clear_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("o");
+    let missing = tmp.path().join("missing");
+    let o = synth(
+        &out,
+        &["--count", "2", "--sources", missing.to_str().unwrap()],
+    );
+    assert_one_line_error(&o, "no such directory");
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = synth(
+        &out,
+        &["--count", "2", "--sources", empty.to_str().unwrap()],
+    );
+    assert_one_line_error(&o, "no PNG, JPEG or TIFF");
+    // A file where the output folder should be.
+    let file = tmp.path().join("file");
+    std::fs::write(&file, b"x").unwrap();
+    let o = synth(&file.join("sub"), &["--count", "2", "--size", "32"]);
+    assert_one_line_error(&o, "cannot write");
+    let o = synth(&out, &["--count", "2", "--test", "5"]);
+    assert_one_line_error(&o, "test images");
+}
+
+fn tiny_set(dir: &Path) {
+    let o = synth(dir, &["--count", "3", "--size", "48", "--test", "3"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn eval_prints_tables_and_writes_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    let set = tmp.path().join("set");
+    tiny_set(&set);
+    let json = tmp.path().join("r.json");
+    let o = dme(&[
+        "eval",
+        "--dataset",
+        set.to_str().unwrap(),
+        "--methods",
+        "ml1,ml",
+        "--json",
+        json.to_str().unwrap(),
+        "--window",
+        "21",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("| Image"), "{out}");
+    assert!(out.contains("ML_1ori") && out.contains("ML_2oris"));
+    assert!(out.contains("| Method") && out.contains("MAE mean"));
+    for id in ["0001 (uniform)", "0002 (piecewise)", "0003 (gradual)"] {
+        assert!(out.contains(id), "{id} missing: {out}");
+    }
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(v["images"].as_array().unwrap().len(), 3);
+    assert_eq!(v["summary"].as_array().unwrap().len(), 2);
+    assert_eq!(v["likelihood"]["window"], 21);
+    let mae = v["summary"][0]["mae_mean"].as_f64().unwrap();
+    assert!(mae.is_finite() && mae >= 0.0);
+}
+
+#[test]
+fn eval_malformed_datasets_are_one_line_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let set = tmp.path().join("set");
+    tiny_set(&set);
+    let manifest = set.join("manifest.json");
+    let good = std::fs::read_to_string(&manifest).unwrap();
+    let run = || {
+        dme(&[
+            "eval",
+            "--dataset",
+            set.to_str().unwrap(),
+            "--methods",
+            "ml",
+        ])
+    };
+
+    std::fs::write(&manifest, "{ not json").unwrap();
+    assert_one_line_error(&run(), "invalid JSON");
+
+    std::fs::write(&manifest, good.replace("\"version\": 1", "\"version\": 99")).unwrap();
+    assert_one_line_error(&run(), "manifest version 99");
+
+    std::fs::write(&manifest, &good).unwrap();
+    std::fs::remove_file(set.join("gt/0002.exr")).unwrap();
+    assert_one_line_error(&run(), "missing file gt/0002.exr");
+
+    // A corrupt ground-truth file is named.
+    std::fs::write(set.join("gt/0002.exr"), b"not an exr").unwrap();
+    assert_one_line_error(&run(), "0002.exr");
+
+    let o = dme(&[
+        "eval",
+        "--dataset",
+        tmp.path().join("nope").to_str().unwrap(),
+    ]);
+    assert_one_line_error(&o, "not a directory");
+
+    std::fs::write(set.join("gt/0002.exr"), b"").unwrap();
+    let o = dme(&[
+        "eval",
+        "--dataset",
+        set.to_str().unwrap(),
+        "--split",
+        "train",
+    ]);
+    assert_one_line_error(&o, "no images in split 'train'");
+}
+
+#[test]
+fn eval_rtf_without_a_model_is_refused() {
+    if dme::rtf::Model::embedded(false).is_some() {
+        return; // a model is shipped: nothing to refuse
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let set = tmp.path().join("set");
+    tiny_set(&set);
+    let o = dme(&[
+        "eval",
+        "--dataset",
+        set.to_str().unwrap(),
+        "--methods",
+        "rtf",
+    ]);
+    assert_one_line_error(&o, "needs a trained model");
+}
