@@ -31,8 +31,8 @@ pub struct Args {
     split: Option<String>,
     /// Comma-separated methods: ml1, ml, rtf, full, zhuo-sim, variance-ratio, structure
     /// [default: ml1,ml; with --realistic: every method whose model is available].
-    #[arg(long, value_parser = super::parse_methods)]
-    methods: Option<Vec<Method>>,
+    #[arg(long, value_parser = parse_method_list)]
+    methods: Option<MethodList>,
     /// Write every per-image value, the summary and the settings as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -64,6 +64,14 @@ pub struct Args {
     /// Print only the summary rows, not the per-image table.
     #[arg(long)]
     summary_only: bool,
+}
+
+/// A comma-separated method list as one argument (a bare `Vec` would make clap expect many).
+#[derive(Clone, Debug)]
+struct MethodList(Vec<Method>);
+
+fn parse_method_list(s: &str) -> Result<MethodList, String> {
+    super::parse_methods(s).map(MethodList)
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -132,8 +140,8 @@ fn dataset_dirs(args: &Args) -> anyhow::Result<Vec<(String, PathBuf)>> {
 /// the --realistic default skips the ones without a model, with a note.
 fn methods_and_models(args: &Args) -> anyhow::Result<(Vec<Method>, Models)> {
     let wanted: Vec<Method> = match &args.methods {
-        Some(m) if m.is_empty() => bail!("--methods lists no method"),
-        Some(m) => m.clone(),
+        Some(MethodList(m)) if m.is_empty() => bail!("--methods lists no method"),
+        Some(MethodList(m)) => m.clone(),
         None if args.realistic => Method::ALL.to_vec(),
         None => vec![Method::Ml1, Method::Ml],
     };
