@@ -74,7 +74,19 @@ fn same_seed_gives_identical_files_and_another_seed_does_not() {
         );
         assert!(o.status.success(), "{}", stderr(&o));
     }
+    // One thread must give the same bytes as many: every image has its own random stream.
+    let d = tmp.path().join("d");
+    let o = Command::new(env!("CARGO_BIN_EXE_dme"))
+        .args(["synth", "--out", d.to_str().unwrap()])
+        .args([
+            "--count", "6", "--size", "64", "--seed", "5", "--noise", "0.01",
+        ])
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
     let (ta, tb, tc) = (tree(&a), tree(&b), tree(&c));
+    assert_eq!(ta, tree(&d), "output depends on the thread count");
     // manifest + 6 × (image, gt, sharp).
     assert_eq!(ta.len(), 1 + 6 * 3);
     assert_eq!(ta, tb);

@@ -251,12 +251,12 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
             "count": opts.count,
             "test_count": opts.test_count,
             "size": opts.size,
-            "noise_sigma": opts.noise_sigma,
+            "noise_sigma": tidy(opts.noise_sigma),
             "sources": source_name,
             "sources_too_small": sources.as_ref().map(|s| s.too_small),
-            "r_min": blur::R_MIN,
-            "r_max": blur::R_MAX,
-            "radius_quantum": blur::RADIUS_QUANTUM,
+            "r_min": tidy(blur::R_MIN),
+            "r_max": tidy(blur::R_MAX),
+            "radius_quantum": tidy(blur::RADIUS_QUANTUM),
             "blur": "per-pixel gather disk (fspecial-equivalent), mirror padding",
             "images": "16-bit grey PNG",
             "screen": if opts.sources.is_some() { serde_json::to_value(&opts.screen).ok() } else { None },
@@ -266,6 +266,11 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
     };
     Dataset::write_manifest(out, &manifest)?;
     Ok(manifest)
+}
+
+/// An f32 as the f64 with the same shortest decimal form, so JSON shows 0.05, not 0.0500000007.
+fn tidy(v: f32) -> f64 {
+    v.to_string().parse().unwrap_or(v as f64)
 }
 
 /// A progress bar on stderr, hidden when `show` is false or stderr is not a terminal.
