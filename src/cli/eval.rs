@@ -84,6 +84,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         ..EstimateOptions::default()
     };
+    if let Some(json) = &args.json {
+        // Fail before the (long) evaluation, not after it.
+        let parent = json.parent().filter(|p| !p.as_os_str().is_empty());
+        if parent.is_some_and(|p| !p.is_dir()) {
+            bail!("{}: cannot write: no such directory", json.display());
+        }
+    }
     let sets = dataset_dirs(&args)?;
     let (methods, models) = methods_and_models(&args)?;
     let split = match args.split.as_deref() {
