@@ -70,9 +70,11 @@ impl Default for LikelihoodConfig {
             orientations: Orientations::Two,
             diagonals: Diagonals::Both,
             noise_sigma: None,
-            // SPEC §2 allows up to 10; warm-started from the previous radius, 3 give the same
-            // ML accuracy (SPEC's measurement) at a third of the cost.
-            max_iterations: 3,
+            // SPEC §2 stops at 10. L(r) is stationary in s, so the warm-started iterate is
+            // enough after 2: against a converged reference (30 iterations, tol 1e-7) the
+            // 5th maximum moves by 0.0003 px on average, the 1st by < 0.0001
+            // (`examples/ml_cost.rs`), at a fraction of the cost.
+            max_iterations: 2,
             tolerance: 1e-4,
         }
     }
