@@ -175,9 +175,15 @@ pub fn write_atomic(
             format!("directory {} does not exist", dir.display()),
         ));
     }
-    let mut tmp = tempfile::Builder::new()
-        .prefix(".dme-")
-        .suffix(".part")
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".dme-").suffix(".part");
+    // Temporary files are private (0600); the result should be readable like any output.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o644));
+    }
+    let mut tmp = builder
         .tempfile_in(&dir)
         .map_err(|e| DmeError::output(path, io_reason(&e)))?;
     {
@@ -374,8 +380,21 @@ mod tests {
                 assert!((a - b).abs() <= tol, "{ext}: {a} vs {b}");
             }
         }
-        // Nothing but the three outputs is left in the directory.
+        // Nothing but the three outputs is left in the directory, and they are readable.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 3);
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = std::fs::metadata(dir.path().join("m.exr"))
+                .unwrap()
+                .permissions()
+                .mode();
+            assert_eq!(
+                mode & 0o044,
+                0o044,
+                "group/other can read outputs: {mode:o}"
+            );
+        }
     }
 
     #[test]
