@@ -1,16 +1,60 @@
-//! Realistic defocus benchmark (SPEC §6): light-field refocusing and RGB-D layered rendering.
-//! (Stub: filled in by the realistic-benchmark work.)
+//! Realistic defocus benchmark (SPEC §6): real optical defocus from light fields by
+//! shift-and-add refocusing ([`lightfield`]), and occlusion-aware layered rendering of real
+//! RGB-D scenes through a thin lens ([`rgbd`], scenes bundled in `fixtures/rgbd/`, see
+//! [`scenes`]). Each set is written twice, clean and with white noise, as datasets.
 
 use std::path::{Path, PathBuf};
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+
+use crate::dataset::manifest::{Dataset, Entry, Manifest, MANIFEST_VERSION};
 use crate::error::{DmeError, Result};
+use crate::imageio::{write_color_png, write_exr};
+use crate::plane::Plane;
+
+pub mod lightfield;
+pub mod pfm;
+pub mod rgbd;
+pub mod scenes;
+
+/// Version of the set's recipe: bump it whenever the same seed would give different files, so
+/// cached copies are rebuilt.
+pub const SET_VERSION: u32 = 1;
+/// Blur radius quantisation of the RGB-D layers, in pixels.
+pub const RGBD_RADIUS_STEP: f32 = 0.05;
+/// File written last into a complete cached set; holds the cache key.
+pub const COMPLETE_MARKER: &str = "COMPLETE";
+
+/// A rectangle of pixels: top-left corner and size.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Rect {
+    pub x0: usize,
+    pub y0: usize,
+    pub width: usize,
+    pub height: usize,
+}
+
+impl Rect {
+    pub fn new(x0: usize, y0: usize, width: usize, height: usize) -> Rect {
+        Rect {
+            x0,
+            y0,
+            width,
+            height,
+        }
+    }
+}
 
 #[derive(Clone, Debug)]
 pub struct RealisticOptions {
     pub seed: u64,
     /// Images per set (the paper's realistic set has 22).
     pub count: usize,
-    /// Side of the square images (360 in the paper).
+    /// Side of the square images (360 in the paper). The bundled RGB-D scene is smaller once
+    /// downscaled to be sharp: its images are as large as it allows (236 px) when this is more.
     pub size: usize,
     /// Noise σ of the noisy copy, on [0, 1] intensities (1/255 in the paper).
     pub noise_sigma: f32,
@@ -30,20 +74,375 @@ impl Default for RealisticOptions {
     }
 }
 
+impl RealisticOptions {
+    fn validate(&self) -> Result<()> {
+        if self.count == 0 {
+            return Err(DmeError::Config(
+                "the realistic set needs at least one image".into(),
+            ));
+        }
+        if self.size < 16 {
+            return Err(DmeError::Config(format!(
+                "image size {} is too small (at least 16 pixels)",
+                self.size
+            )));
+        }
+        if !(self.noise_sigma.is_finite() && self.noise_sigma >= 0.0) {
+            return Err(DmeError::Config(format!(
+                "noise σ {} must be a non-negative number",
+                self.noise_sigma
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// One image of a realistic set, before it is written.
+struct Sample {
+    id: String,
+    kind: &'static str,
+    image: Vec<Plane>,
+    ground_truth: Plane,
+    sharp: Vec<Plane>,
+    settings: serde_json::Value,
+}
+
+/// An independent random stream per image and purpose, so images can be made in any order.
+fn stream(seed: u64, index: usize, purpose: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(((index as u64) << 8) | purpose);
+    rng
+}
+
+fn flipped(planes: Vec<Plane>, flip: bool) -> Vec<Plane> {
+    if flip {
+        planes.iter().map(rgbd::flip_horizontal).collect()
+    } else {
+        planes
+    }
+}
+
 /// Write the realistic set as two datasets, `out/clean` and `out/noisy` (manifest, PNG images,
 /// EXR ground truth, sharp sources). Deterministic for a seed.
-pub fn write_realistic_set(out: &Path, _opts: &RealisticOptions, _progress: bool) -> Result<()> {
-    Err(DmeError::output(
-        out,
-        "the realistic set is not implemented yet",
+pub fn write_realistic_set(out: &Path, opts: &RealisticOptions, progress: bool) -> Result<()> {
+    opts.validate()?;
+    let bar = if progress {
+        indicatif::ProgressBar::new(opts.count as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_message("rendering the realistic set");
+    let writer = SetWriter::create(out, opts)?;
+    let (name, generator, entries) = match &opts.lightfield_dir {
+        Some(dir) => write_lightfield_set(dir, opts, &writer, &bar)?,
+        None => write_rgbd_set(opts, &writer, &bar)?,
+    };
+    bar.finish_and_clear();
+    writer.write_manifests(&name, generator, entries, opts.noise_sigma)
+}
+
+type SetParts = (String, serde_json::Value, Vec<(Entry, serde_json::Value)>);
+
+fn write_rgbd_set(
+    opts: &RealisticOptions,
+    writer: &SetWriter,
+    bar: &indicatif::ProgressBar,
+) -> Result<SetParts> {
+    let scenes = scenes::bundled_scenes()?;
+    let side = scenes::rgbd_image_side(&scenes, opts.size);
+    let entries = (0..opts.count)
+        .into_par_iter()
+        .map(|i| {
+            let scene = &scenes[i % scenes.len()];
+            let shot = scenes::draw_rgbd_shot(scene, side, &mut stream(opts.seed, i, 0));
+            let rect = shot.rect();
+            // Render the crop with a margin, so blur at its edges sees the scene beyond them.
+            let m = scenes::RENDER_MARGIN;
+            let outer = Rect::new(
+                rect.x0 - m,
+                rect.y0 - m,
+                (rect.width + 2 * m).min(scene.width() - (rect.x0 - m)),
+                (rect.height + 2 * m).min(scene.height() - (rect.y0 - m)),
+            );
+            let rendered = rgbd::render_layered(&scene.crop(outer), shot.lens, RGBD_RADIUS_STEP);
+            let inner = |p: &Plane| p.crop(m, m, rect.width, rect.height);
+            let sample = Sample {
+                id: format!("rgbd-{i:02}-{}", scene.name),
+                kind: "rgbd",
+                image: flipped(rendered.image.iter().map(inner).collect(), shot.flip),
+                ground_truth: flipped(vec![inner(&rendered.ground_truth)], shot.flip).remove(0),
+                sharp: flipped(scene.crop(rect).image, shot.flip),
+                settings: serde_json::to_value(&shot).unwrap_or_default(),
+            };
+            let entry = writer.write_sample(&sample, opts, i)?;
+            bar.inc(1);
+            Ok(entry)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let generator = serde_json::json!({
+        "generator": "dme realistic rgbd",
+        "version": SET_VERSION,
+        "seed": opts.seed,
+        "count": opts.count,
+        "size": side,
+        "noise_sigma": opts.noise_sigma,
+        "scene_scale": scenes::BUNDLED_SCENE_SCALE,
+        "radius_step": RGBD_RADIUS_STEP,
+        "sources": "Middlebury 2014 Motorcycle (Scharstein et al., GCPR 2014), via scikit-image",
+    });
+    Ok((
+        format!("realistic rgbd (seed {})", opts.seed),
+        generator,
+        entries,
     ))
 }
 
-/// The bundled realistic set (RGB-D fixtures), built on first use into a cache directory and
-/// reused afterwards. Returns the directory holding `clean/` and `noisy/`.
-pub fn bundled_realistic_set(cache_dir: Option<&Path>) -> Result<PathBuf> {
-    let _ = cache_dir;
-    Err(DmeError::Other(
-        "the realistic set is not implemented yet".into(),
+fn write_lightfield_set(
+    dir: &Path,
+    opts: &RealisticOptions,
+    writer: &SetWriter,
+    bar: &indicatif::ProgressBar,
+) -> Result<SetParts> {
+    let scene_dirs = lightfield::find_hci_scenes(dir)?;
+    let mut entries: Vec<Option<(Entry, serde_json::Value)>> = vec![None; opts.count];
+    // One scene in memory at a time (81 views each).
+    for (s, scene_dir) in scene_dirs.iter().enumerate() {
+        let indices: Vec<usize> = (s..opts.count).step_by(scene_dirs.len()).collect();
+        if indices.is_empty() {
+            continue;
+        }
+        let lf = lightfield::LightField::load_hci(scene_dir)?;
+        let side = opts.size.min(lf.width).min(lf.height);
+        let done = indices
+            .par_iter()
+            .map(|&i| {
+                let shot =
+                    lightfield::draw_lightfield_shot(&lf, side, &mut stream(opts.seed, i, 0));
+                let rect = shot.rect();
+                let disparity = lf.disparity.crop(rect.x0, rect.y0, rect.width, rect.height);
+                let gt = lightfield::refocus_ground_truth(
+                    &disparity,
+                    shot.focus_disparity,
+                    shot.aperture_views,
+                );
+                let sample = Sample {
+                    id: format!("lightfield-{i:02}-{}", lf.name),
+                    kind: "lightfield",
+                    image: flipped(
+                        lf.refocus(shot.focus_disparity, shot.aperture_views, rect),
+                        shot.flip,
+                    ),
+                    ground_truth: flipped(vec![gt], shot.flip).remove(0),
+                    sharp: flipped(lf.centre_view(rect), shot.flip),
+                    settings: serde_json::to_value(&shot).unwrap_or_default(),
+                };
+                let entry = writer.write_sample(&sample, opts, i)?;
+                bar.inc(1);
+                Ok((i, entry))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        for (i, entry) in done {
+            entries[i] = Some(entry);
+        }
+    }
+    let names: Vec<String> = scene_dirs
+        .iter()
+        .filter_map(|d| d.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect();
+    let generator = serde_json::json!({
+        "generator": "dme realistic lightfield",
+        "version": SET_VERSION,
+        "seed": opts.seed,
+        "count": opts.count,
+        "size": opts.size,
+        "noise_sigma": opts.noise_sigma,
+        "scenes": names,
+        "sources": "HCI 4D Light Field Benchmark (Honauer et al., ACCV 2016), CC BY-NC-SA 4.0",
+    });
+    Ok((
+        format!("realistic lightfield (seed {})", opts.seed),
+        generator,
+        entries.into_iter().flatten().collect(),
     ))
+}
+
+/// `planes` plus white Gaussian noise of σ `sigma`, clamped to [0, 1].
+fn add_noise(planes: &[Plane], sigma: f32, rng: &mut ChaCha8Rng) -> Result<Vec<Plane>> {
+    if sigma == 0.0 {
+        return Ok(planes.to_vec());
+    }
+    let normal =
+        Normal::new(0.0f32, sigma).map_err(|e| DmeError::Config(format!("noise σ: {e}")))?;
+    let mut noisy = planes.to_vec();
+    for plane in &mut noisy {
+        for v in &mut plane.data {
+            *v = (*v + normal.sample(rng)).clamp(0.0, 1.0);
+        }
+    }
+    Ok(noisy)
+}
+
+/// Writes the files of both datasets (`clean/`, `noisy/`) and, last, their manifests.
+struct SetWriter {
+    clean: PathBuf,
+    noisy: PathBuf,
+}
+
+const IMAGE_DIR: &str = "images";
+const TRUTH_DIR: &str = "ground_truth";
+const SHARP_DIR: &str = "sharp";
+
+impl SetWriter {
+    fn create(out: &Path, _opts: &RealisticOptions) -> Result<SetWriter> {
+        let writer = SetWriter {
+            clean: out.join("clean"),
+            noisy: out.join("noisy"),
+        };
+        for set in [&writer.clean, &writer.noisy] {
+            for sub in [IMAGE_DIR, TRUTH_DIR, SHARP_DIR] {
+                let d = set.join(sub);
+                std::fs::create_dir_all(&d).map_err(|e| DmeError::output(&d, e.to_string()))?;
+            }
+        }
+        Ok(writer)
+    }
+
+    /// Write one sample's files into both datasets; returns its manifest entry (clean) and
+    /// its settings.
+    fn write_sample(
+        &self,
+        s: &Sample,
+        opts: &RealisticOptions,
+        index: usize,
+    ) -> Result<(Entry, serde_json::Value)> {
+        let image = format!("{IMAGE_DIR}/{}.png", s.id);
+        let truth = format!("{TRUTH_DIR}/{}.exr", s.id);
+        let sharp = format!("{SHARP_DIR}/{}.png", s.id);
+        let noisy = add_noise(&s.image, opts.noise_sigma, &mut stream(opts.seed, index, 1))?;
+        for (set, pixels) in [(&self.clean, &s.image), (&self.noisy, &noisy)] {
+            write_color_png(&set.join(&image), pixels, 8)?;
+            write_exr(&set.join(&truth), &s.ground_truth)?;
+            write_color_png(&set.join(&sharp), &s.sharp, 8)?;
+        }
+        let entry = Entry {
+            id: s.id.clone(),
+            image,
+            ground_truth: truth,
+            kind: s.kind.into(),
+            split: "test".into(),
+            sharp: Some(sharp),
+            noise_sigma: 0.0,
+        };
+        let mut settings = s.settings.clone();
+        if let Some(obj) = settings.as_object_mut() {
+            obj.insert("id".into(), s.id.clone().into());
+        }
+        Ok((entry, settings))
+    }
+
+    fn write_manifests(
+        &self,
+        name: &str,
+        generator: serde_json::Value,
+        entries: Vec<(Entry, serde_json::Value)>,
+        noise_sigma: f32,
+    ) -> Result<()> {
+        let shots: Vec<serde_json::Value> = entries.iter().map(|(_, s)| s.clone()).collect();
+        let mut generator = generator;
+        if let Some(obj) = generator.as_object_mut() {
+            obj.insert("shots".into(), shots.into());
+        }
+        for (dir, sigma, label) in [
+            (&self.clean, 0.0, "clean"),
+            (&self.noisy, noise_sigma, "noisy"),
+        ] {
+            let manifest = Manifest {
+                version: MANIFEST_VERSION,
+                name: format!("{name}, {label}"),
+                generator: generator.clone(),
+                entries: entries
+                    .iter()
+                    .map(|(e, _)| Entry {
+                        noise_sigma: sigma,
+                        ..e.clone()
+                    })
+                    .collect(),
+            };
+            Dataset::write_manifest(dir, &manifest)?;
+        }
+        Ok(())
+    }
+}
+
+/// The default cache directory of the bundled set: `$XDG_CACHE_HOME/dme/realistic-v1`, else
+/// `~/.cache/dme/realistic-v1`, else the system temporary directory.
+pub fn default_cache_dir() -> PathBuf {
+    let leaf = format!("realistic-v{SET_VERSION}");
+    if let Some(x) = std::env::var_os("XDG_CACHE_HOME").filter(|v| !v.is_empty()) {
+        return PathBuf::from(x).join("dme").join(leaf);
+    }
+    if let Some(h) = std::env::var_os("HOME").filter(|v| !v.is_empty()) {
+        return PathBuf::from(h).join(".cache").join("dme").join(leaf);
+    }
+    std::env::temp_dir().join("dme-cache").join(leaf)
+}
+
+/// What a complete cached set must have been built from.
+fn cache_key(opts: &RealisticOptions) -> String {
+    format!(
+        "dme realistic set v{SET_VERSION}; rgbd; seed {}; count {}; size {}; noise {}; fixtures {:08x}\n",
+        opts.seed,
+        opts.count,
+        opts.size,
+        opts.noise_sigma,
+        scenes::fixture_checksum()
+    )
+}
+
+/// The bundled realistic set (RGB-D fixtures), built on first use into a cache directory and
+/// reused afterwards. Returns the directory holding `clean/` and `noisy/`: `cache_dir` itself
+/// when given, else [`default_cache_dir`]. The set is built in a temporary sibling folder that
+/// receives its completion marker last and is then renamed into place, so an interrupted
+/// build is never mistaken for a complete one.
+pub fn bundled_realistic_set(cache_dir: Option<&Path>) -> Result<PathBuf> {
+    let dir = cache_dir
+        .map(Path::to_path_buf)
+        .unwrap_or_else(default_cache_dir);
+    let opts = RealisticOptions::default();
+    let key = cache_key(&opts);
+    let is_complete = |d: &Path| {
+        std::fs::read_to_string(d.join(COMPLETE_MARKER)).is_ok_and(|k| k == key)
+            && Dataset::open(&d.join("clean")).is_ok()
+            && Dataset::open(&d.join("noisy")).is_ok()
+    };
+    if is_complete(&dir) {
+        return Ok(dir);
+    }
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&parent).map_err(|e| DmeError::output(&parent, e.to_string()))?;
+    let building = tempfile::Builder::new()
+        .prefix(".dme-realistic-")
+        .tempdir_in(&parent)
+        .map_err(|e| DmeError::output(&parent, e.to_string()))?;
+    write_realistic_set(building.path(), &opts, false)?;
+    let marker = building.path().join(COMPLETE_MARKER);
+    std::fs::write(&marker, &key).map_err(|e| DmeError::output(&marker, e.to_string()))?;
+    if dir.exists() {
+        // A stale or incomplete copy (or one that a concurrent build has just completed).
+        if is_complete(&dir) {
+            return Ok(dir);
+        }
+        std::fs::remove_dir_all(&dir).map_err(|e| DmeError::output(&dir, e.to_string()))?;
+    }
+    let built = building.keep();
+    if let Err(e) = std::fs::rename(&built, &dir) {
+        let _ = std::fs::remove_dir_all(&built);
+        if !is_complete(&dir) {
+            return Err(DmeError::output(&dir, e.to_string()));
+        }
+    }
+    Ok(dir)
 }
