@@ -18,7 +18,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::pfm::read_pfm;
-use super::scenes::quantile;
+use super::scenes::{quantile, sorted_finite};
 use super::Rect;
 use crate::error::{DmeError, Result};
 use crate::plane::Plane;
@@ -249,11 +249,12 @@ pub fn refocus_ground_truth(disparity: &Plane, focus_disparity: f32, aperture_vi
     disparity.map(|d| (aperture_views * (d - focus_disparity).abs()).clamp(0.5, 6.0))
 }
 
-/// Largest aperture radius a 9×9 grid allows, in views.
-pub const MAX_APERTURE: f32 = (GRID / 2) as f32;
-/// Smallest aperture drawn: below it the views are so sparse that a large blur becomes a few
-/// ghost copies rather than a disk.
-pub const MIN_APERTURE: f32 = 1.5;
+/// Aperture radii ρ (in views) the set draws from. The aperture is the set of views with
+/// `u² + v² ≤ ρ²`; for these radii its area (one unit cell per view) is within 4 % of πρ², so
+/// the refocused blur really is a disk of radius ρ·|d − d_f| (at ρ = 1.5 it would be a 3×3
+/// square of views, 13 % wider than labelled). Below 2 the views are also too sparse for a
+/// large blur to look like a disk rather than a few ghost copies.
+pub const APERTURES: [f32; 5] = [2.0, 2.5, 3.0, 3.5, 4.0];
 
 /// One refocused image of the light-field set.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -273,22 +274,27 @@ impl LightFieldShot {
 }
 
 /// Draw a shot: a crop of side `side`, a flip, a focus plane between the 5th and 95th
-/// percentile of the crop's disparity and an aperture ρ that puts the farther of its
-/// 0.5th/99.5th percentiles at 70–100 % of r = 6. ρ is capped at the grid's 4 views and
-/// floored at [`MIN_APERTURE`]; a draw whose 99th-percentile radius would still exceed 6.5 is
-/// rejected and drawn again (up to 50 times; then the ground truth is clamped at 6).
+/// percentile of the crop's disparity and the largest aperture of [`APERTURES`] that keeps the
+/// farther of its 0.5th/99.5th percentiles below 70–100 % (drawn) of r = 6 (the smallest if
+/// none does). A draw whose 99th-percentile radius would exceed 6.5 is rejected and drawn again
+/// (up to 50 times; then the least bad draw is kept, its ground truth clamped at 6).
 pub fn draw_lightfield_shot(lf: &LightField, side: usize, rng: &mut ChaCha8Rng) -> LightFieldShot {
-    let mut shot = None;
+    let mut best: Option<(f32, LightFieldShot)> = None;
     for _ in 0..50 {
         let x0 = rng.random_range(0..=lf.width - side);
         let y0 = rng.random_range(0..=lf.height - side);
         let flip = rng.random_bool(0.5);
-        let disp = lf.disparity.crop(x0, y0, side, side);
-        let (lo, hi) = (quantile(&disp.data, 0.005), quantile(&disp.data, 0.995));
-        let focus = quantile(&disp.data, rng.random_range(0.05..0.95));
+        let disp = sorted_finite(&lf.disparity.crop(x0, y0, side, side).data);
+        let (lo, hi) = (quantile(&disp, 0.005), quantile(&disp, 0.995));
+        let focus = quantile(&disp, rng.random_range(0.05..0.95));
         let span = (hi - focus).max(focus - lo).max(1e-3);
-        let aperture =
-            (6.0 / span * rng.random_range(0.7f32..1.0)).clamp(MIN_APERTURE, MAX_APERTURE);
+        let largest = 6.0 / span * rng.random_range(0.7f32..1.0);
+        let aperture = APERTURES
+            .iter()
+            .copied()
+            .rev()
+            .find(|&a| a <= largest)
+            .unwrap_or(APERTURES[0]);
         let candidate = LightFieldShot {
             scene: lf.name.clone(),
             crop: [x0, y0, side, side],
@@ -296,14 +302,16 @@ pub fn draw_lightfield_shot(lf: &LightField, side: usize, rng: &mut ChaCha8Rng) 
             focus_disparity: focus,
             aperture_views: aperture,
         };
-        let (p1, p99) = (quantile(&disp.data, 0.01), quantile(&disp.data, 0.99));
+        let (p1, p99) = (quantile(&disp, 0.01), quantile(&disp, 0.99));
         let worst = aperture * (p99 - focus).max(focus - p1);
-        shot = Some(candidate);
         if worst <= 6.5 {
-            break;
+            return candidate;
+        }
+        if best.as_ref().is_none_or(|(w, _)| worst < *w) {
+            best = Some((worst, candidate));
         }
     }
-    shot.expect("at least one draw")
+    best.expect("at least one draw").1
 }
 
 #[cfg(test)]
@@ -379,6 +387,22 @@ mod tests {
             for (a, b) in out[c].data.iter().zip(&centre[c].data) {
                 assert!((a - b).abs() < 1e-6, "{a} vs {b}");
             }
+        }
+    }
+
+    #[test]
+    fn apertures_cover_the_area_of_their_disk() {
+        let half = (GRID / 2) as i32;
+        for &a in &APERTURES {
+            let views = (-half..=half)
+                .flat_map(|u| (-half..=half).map(move |v| (u, v)))
+                .filter(|&(u, v)| ((u * u + v * v) as f32) <= a * a + 1e-6)
+                .count();
+            let equivalent = (views as f32 / std::f32::consts::PI).sqrt();
+            assert!(
+                (equivalent / a - 1.0).abs() < 0.04,
+                "ρ {a}: {views} views ≈ radius {equivalent}"
+            );
         }
     }
 

@@ -81,15 +81,19 @@ pub fn decode_scene(name: &str, image_png: &[u8], disparity_png: &[u8]) -> Resul
     RgbdScene::new(name, planes, disparity)
 }
 
-/// The value below which a fraction `q` of `values` lie (nearest rank).
-pub fn quantile(values: &[f32], q: f64) -> f32 {
+/// The finite values of a sample, sorted, for [`quantile`].
+pub fn sorted_finite(values: &[f32]) -> Vec<f32> {
     let mut v: Vec<f32> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
+    v.sort_by(f32::total_cmp);
+    v
+}
+
+/// The value below which a fraction `q` of the `sorted` sample lies (nearest rank).
+pub fn quantile(sorted: &[f32], q: f64) -> f32 {
+    if sorted.is_empty() {
         return 0.0;
     }
-    v.sort_by(f32::total_cmp);
-    let i = ((v.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize;
-    v[i]
+    sorted[((sorted.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize]
 }
 
 /// One RGB-D image of the set: which scene, where, mirrored or not, and the lens.
@@ -124,9 +128,9 @@ pub fn draw_rgbd_shot(scene: &RgbdScene, side: usize, rng: &mut ChaCha8Rng) -> R
     let x0 = rng.random_range(RENDER_MARGIN..=max_x.max(RENDER_MARGIN));
     let y0 = rng.random_range(RENDER_MARGIN..=max_y.max(RENDER_MARGIN));
     let flip = rng.random_bool(0.5);
-    let disp = scene.disparity.crop(x0, y0, side, side);
-    let (lo, hi) = (quantile(&disp.data, 0.01), quantile(&disp.data, 0.99));
-    let focus = quantile(&disp.data, rng.random_range(0.05..0.95));
+    let disp = sorted_finite(&scene.disparity.crop(x0, y0, side, side).data);
+    let (lo, hi) = (quantile(&disp, 0.01), quantile(&disp, 0.99));
+    let focus = quantile(&disp, rng.random_range(0.05..0.95));
     let span = (hi - focus).max(focus - lo).max(1e-3);
     let kappa = MAX_RADIUS / span * rng.random_range(0.6f32..1.0);
     RgbdShot {
