@@ -17,9 +17,14 @@ const MOTORCYCLE_DISPARITY: &[u8] = include_bytes!("../../../fixtures/rgbd/motor
 /// Scale of the 16-bit disparity fixtures.
 pub const DISPARITY_PNG_SCALE: f32 = 256.0;
 
-/// Downscale applied to the bundled scene before rendering. At its stored size the Middlebury
-/// photograph reads as blurred by r ≈ 1.2 px (SPEC §6, trap 2); halving it makes the source
-/// sharp enough to serve as all-in-focus.
+/// Downscale applied to the bundled scene before rendering, so that the source is as sharp as
+/// an all-in-focus image can be (SPEC §6, trap 2). Measured with ML_2oris (median of the map
+/// over the 20 % most textured pixels): 1.13 at the stored size, 1.18 at 0.72 (the largest
+/// scale that would allow 360-pixel crops), 1.05 at 0.5, 1.00 at 0.35; sharp reference photos
+/// (Kodak, BSDS) read 0.57–0.71 and the HCI renders 0.75–1.30. Halving the scale would halve
+/// an optical blur, but the reading falls by only 7 %: what remains is the estimator's floor on
+/// this scene, so SPEC's ≤ 0.6 is not reachable by downscaling. 0.5 is the sharpest scale
+/// measured that still leaves crops of a useful size (236 px).
 pub const BUNDLED_SCENE_SCALE: f64 = 0.5;
 
 /// Pixels kept around a crop so the blur at its edges sees real scene content (disk half-width
