@@ -12,7 +12,7 @@ use dme::dataset::synthetic::{test_count_for, write_synthetic_set, SynthOptions}
 DIR/gt/<id>.exr (radius map) and DIR/sharp/<id>.png (the unblurred crop). Maps are uniform, \
 piecewise uniform (2-4 regions) or gradual, in equal numbers; radii in [0.5, 6] on a 0.05 grid. \
 The same --seed gives byte-identical files whatever the number of threads.\n\nExamples:\n  \
-dme synth --out synth/                                   (125 dead-leaves images, 100 train / 25 test)\n  \
+dme synth --out synth/            (125 dead-leaves images, 100 train / 25 test)\n  \
 dme synth --out synth/ --sources ../shared/data/sharp/cbsd68 --noise 0.004\n  \
 dme synth --out big/ --sources ../shared/data/sharp --train 4000 --test 200\n  \
 dme synth --out realistic/ --realistic"
@@ -33,10 +33,10 @@ pub struct Args {
     /// Fraction of the images in the test split (stratified by map kind).
     #[arg(long, default_value_t = 0.2)]
     test_fraction: f64,
-    /// Number of training images (overrides --count and --test-fraction with --test).
+    /// Number of training images; the rest of --count is test (with --test: replaces --count).
     #[arg(long)]
     train: Option<usize>,
-    /// Number of test images.
+    /// Number of test images (replaces --test-fraction).
     #[arg(long)]
     test: Option<usize>,
     /// Standard deviation of added white noise, on [0, 1] intensities.
