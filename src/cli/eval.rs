@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use dme::dataset::Dataset;
-use dme::eval::{evaluate, per_image_table, summary_table, EvalReport, Models};
+use dme::eval::{evaluate, kind_table, per_image_table, summary_table, EvalReport, Models};
 use dme::likelihood::LikelihoodConfig;
 use dme::rtf::Model;
 use dme::{EstimateOptions, Method};
@@ -16,7 +16,8 @@ use dme::{EstimateOptions, Method};
 #[derive(clap::Args)]
 #[command(
     after_long_help = "Prints a per-image table (rows = images, cells MAE/MSE, like the \
-paper's Tables 6-7) and one summary row per method (MAE mean/std, MSE mean/std as in Table 5, \
+paper's Tables 6-7), the mean MAE/MSE per image kind when there are several kinds, and one \
+summary row per method (MAE mean/std, MSE mean/std as in Table 5, \
 plus the mean seconds per image). The std is the sample standard deviation (n - 1).\n\n\
 Examples:\n  dme eval --dataset synth/ --methods ml1,ml\n  \
 dme eval --dataset synth/ --split all --methods ml --window 31     (window ablation, Table 1)\n  \
@@ -198,6 +199,10 @@ fn print_report(label: &str, report: &EvalReport, summary_only: bool) {
     if !summary_only {
         println!();
         print!("{}", per_image_table(report));
+    }
+    if report.by_kind.len() > 1 {
+        println!();
+        print!("{}", kind_table(report));
     }
     println!();
     print!("{}", summary_table(report));

@@ -5,5 +5,7 @@ pub mod runner;
 pub mod table;
 
 pub use metrics::{map_errors, mean_std, MapErrors};
-pub use runner::{evaluate, EvalReport, ImageResult, MethodRun, MethodSummary, Models};
-pub use table::{per_image_table, summary_table};
+pub use runner::{
+    evaluate, EvalReport, ImageResult, KindSummary, MethodRun, MethodSummary, Models,
+};
+pub use table::{kind_table, per_image_table, summary_table};

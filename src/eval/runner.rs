@@ -78,6 +78,42 @@ pub struct EvalReport {
     pub likelihood: crate::likelihood::LikelihoodConfig,
     pub images: Vec<ImageResult>,
     pub summary: Vec<MethodSummary>,
+    /// Mean errors per image kind (uniform, piecewise, …), kinds in first-seen order.
+    pub by_kind: Vec<KindSummary>,
+}
+
+/// Mean MAE and MSE of every method over the images of one kind.
+#[derive(Clone, Debug, Serialize)]
+pub struct KindSummary {
+    pub kind: String,
+    pub images: usize,
+    /// In the order of [`EvalReport::methods`].
+    pub mae_mean: Vec<f64>,
+    pub mse_mean: Vec<f64>,
+}
+
+fn kind_summaries(images: &[ImageResult], methods: usize) -> Vec<KindSummary> {
+    let mut kinds: Vec<&str> = Vec::new();
+    for im in images {
+        if !kinds.contains(&im.kind.as_str()) {
+            kinds.push(&im.kind);
+        }
+    }
+    kinds
+        .into_iter()
+        .map(|kind| {
+            let of_kind: Vec<&ImageResult> = images.iter().filter(|im| im.kind == kind).collect();
+            let mean = |j: usize, f: fn(&MethodRun) -> f64| {
+                mean_std(&of_kind.iter().map(|im| f(&im.runs[j])).collect::<Vec<_>>()).0
+            };
+            KindSummary {
+                kind: kind.to_string(),
+                images: of_kind.len(),
+                mae_mean: (0..methods).map(|j| mean(j, |r| r.mae)).collect(),
+                mse_mean: (0..methods).map(|j| mean(j, |r| r.mse)).collect(),
+            }
+        })
+        .collect()
 }
 
 /// Evaluate `methods` on the entries of `split` (`None` = all). Images run in parallel; the
@@ -159,6 +195,7 @@ pub fn evaluate(
         split: split.unwrap_or("all").to_string(),
         methods: methods.to_vec(),
         likelihood: options.likelihood.clone(),
+        by_kind: kind_summaries(&images, methods.len()),
         images,
         summary,
     })

@@ -44,6 +44,27 @@ pub fn summary_table(report: &EvalReport) -> String {
     markdown(&header, &rows)
 }
 
+/// Rows = image kinds, columns = methods, cells "MAE/MSE" means over the kind's images.
+pub fn kind_table(report: &EvalReport) -> String {
+    let mut header = vec!["Kind".to_string()];
+    header.extend(report.methods.iter().map(|m| m.paper_name().to_string()));
+    let rows: Vec<Vec<String>> = report
+        .by_kind
+        .iter()
+        .map(|k| {
+            let mut row = vec![format!("{} ({})", k.kind, k.images)];
+            row.extend(
+                k.mae_mean
+                    .iter()
+                    .zip(&k.mse_mean)
+                    .map(|(a, b)| format!("{a:.3}/{b:.3}")),
+            );
+            row
+        })
+        .collect();
+    markdown(&header, &rows)
+}
+
 /// A Markdown table with padded columns (readable as plain text too).
 fn markdown(header: &[String], rows: &[Vec<String>]) -> String {
     let cols = header.len();
@@ -73,7 +94,7 @@ fn markdown(header: &[String], rows: &[Vec<String>]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::runner::{ImageResult, MethodRun, MethodSummary};
+    use crate::eval::runner::{ImageResult, KindSummary, MethodRun, MethodSummary};
     use crate::Method;
 
     #[test]
@@ -105,6 +126,12 @@ mod tests {
                 mse_std: 0.0,
                 seconds_mean: 0.5,
             }],
+            by_kind: vec![KindSummary {
+                kind: "uniform".into(),
+                images: 1,
+                mae_mean: vec![0.4414, 0.3],
+                mse_mean: vec![0.2761, 0.2],
+            }],
         };
         let t = per_image_table(&report);
         assert!(t.contains("ML_1ori") && t.contains("ML_2oris"));
@@ -115,5 +142,10 @@ mod tests {
         assert_eq!(t.lines().count(), 3);
         let s = summary_table(&report);
         assert!(s.contains("| ML_2oris | 0.300    | 0.000"), "{s}");
+        let k = kind_table(&report);
+        assert!(
+            k.contains("| uniform (1) | 0.441/0.276 | 0.300/0.200"),
+            "{k}"
+        );
     }
 }
