@@ -1,0 +1,374 @@
+//! The spatially varying disk blur B of a defocus map (per-pixel GATHER, the model the
+//! synthetic dataset blurs with, SPEC §6) and its exact adjoint Bᵀ (SCATTER).
+//!
+//! `(Bx)[n] = Σ_d h_{r(n)}[d] · x[mirror(n + d)]`: every output pixel averages its input
+//! neighbourhood with the disk of *its own* radius (the disk is symmetric, so `n + d` and
+//! `n − d` give the same sum). Bᵀ spreads every `y[n]` over the same neighbourhood with the same
+//! weights; mirror extension is handled by padding (B) and folding the padding back (Bᵀ), which
+//! are adjoint to each other, so ⟨Bx, y⟩ = ⟨x, Bᵀy⟩ holds to rounding.
+//!
+//! Both operators work on `[f32; C]` pixels so the colour channels of an image share one pass
+//! over the kernels (B is the same for every channel).
+
+use crate::error::{DmeError, Result};
+use crate::plane::{mirror_index, Plane};
+use crate::psf;
+
+/// Radii are rounded to this step so kernels can be cached (the synthetic dataset's step).
+pub const RADIUS_STEP: f64 = 0.05;
+/// Radii below this are a 1×1 delta (SPEC §1: r = 0.5 is no blur).
+pub const MIN_RADIUS: f64 = 0.5;
+/// Radii are clamped to the top of the SPEC range, so a stray value cannot make huge kernels.
+pub const MAX_RADIUS: f64 = 6.0;
+
+/// Round a map value to the cached radius grid, clamped to [`MIN_RADIUS`, `MAX_RADIUS`].
+pub fn quantise_radius(r: f32) -> f64 {
+    let r = (r as f64).clamp(MIN_RADIUS, MAX_RADIUS);
+    (r / RADIUS_STEP).round() * RADIUS_STEP
+}
+
+/// One row of a disk kernel with its zero corners cut off: taps `dx0 .. dx0 + len` of row `dy`.
+#[derive(Clone, Debug)]
+struct Span {
+    dy: isize,
+    dx0: isize,
+    /// Offset of the span's first weight in [`SpanKernel::weights`].
+    start: usize,
+    len: usize,
+}
+
+/// A disk kernel stored as its non-zero row spans (the corners of a disk's square are zero).
+#[derive(Clone, Debug)]
+struct SpanKernel {
+    spans: Vec<Span>,
+    weights: Vec<f32>,
+}
+
+impl SpanKernel {
+    fn disk(r: f64) -> SpanKernel {
+        let k = psf::disk_kernel(r);
+        let half = k.half as isize;
+        let mut spans = Vec::new();
+        let mut weights = Vec::new();
+        for dy in -half..=half {
+            let row: Vec<f32> = (-half..=half).map(|dx| k.at(dx, dy)).collect();
+            let Some(first) = row.iter().position(|&w| w != 0.0) else {
+                continue;
+            };
+            let last = row.iter().rposition(|&w| w != 0.0).unwrap();
+            spans.push(Span {
+                dy,
+                dx0: first as isize - half,
+                start: weights.len(),
+                len: last - first + 1,
+            });
+            weights.extend_from_slice(&row[first..=last]);
+        }
+        SpanKernel { spans, weights }
+    }
+
+    fn half_width(&self) -> usize {
+        self.spans
+            .iter()
+            .map(|s| s.dy.unsigned_abs().max(s.dx0.unsigned_abs()))
+            .max()
+            .unwrap_or(0)
+    }
+}
+
+/// B and Bᵀ for one defocus map: the per-pixel kernel index and the cached kernels.
+#[derive(Clone, Debug)]
+pub struct SpatialBlur {
+    width: usize,
+    height: usize,
+    /// Padding of the mirror-extended buffer: the largest kernel half-width in use.
+    pad: usize,
+    kernels: Vec<SpanKernel>,
+    /// Index into `kernels` of every pixel, row-major.
+    kernel_of: Vec<u16>,
+}
+
+impl SpatialBlur {
+    /// Build the operator of `map` (radius in pixels per pixel). Non-finite values are an error.
+    pub fn new(map: &Plane) -> Result<SpatialBlur> {
+        if map.is_empty() {
+            return Err(DmeError::ImageSize {
+                width: map.width,
+                height: map.height,
+                message: "the defocus map has no pixels".into(),
+            });
+        }
+        if let Some(i) = map.data.iter().position(|v| !v.is_finite()) {
+            return Err(DmeError::Other(format!(
+                "defocus map value at ({}, {}) is {} (must be a finite radius)",
+                i % map.width,
+                i / map.width,
+                map.data[i]
+            )));
+        }
+        // Grid index of every pixel; one kernel per index actually present.
+        let steps: Vec<u16> = map
+            .data
+            .iter()
+            .map(|&r| (quantise_radius(r) / RADIUS_STEP).round() as u16)
+            .collect();
+        let max_step = *steps.iter().max().unwrap() as usize;
+        let mut slot = vec![u16::MAX; max_step + 1];
+        let mut kernels = Vec::new();
+        let mut kernel_of = Vec::with_capacity(steps.len());
+        for &s in &steps {
+            if slot[s as usize] == u16::MAX {
+                slot[s as usize] = kernels.len() as u16;
+                kernels.push(SpanKernel::disk(s as f64 * RADIUS_STEP));
+            }
+            kernel_of.push(slot[s as usize]);
+        }
+        let pad = kernels
+            .iter()
+            .map(SpanKernel::half_width)
+            .max()
+            .unwrap_or(0);
+        Ok(SpatialBlur {
+            width: map.width,
+            height: map.height,
+            pad,
+            kernels,
+            kernel_of,
+        })
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// `B x` of one plane.
+    pub fn blur(&self, x: &Plane) -> Plane {
+        assert!(x.width == self.width && x.height == self.height);
+        let lanes: Vec<[f32; 1]> = x.data.iter().map(|&v| [v]).collect();
+        let mut out = vec![[0.0f32; 1]; lanes.len()];
+        self.gather(&lanes, &mut out, &mut Vec::new());
+        Plane::from_vec(
+            self.width,
+            self.height,
+            out.into_iter().map(|v| v[0]).collect(),
+        )
+    }
+
+    /// `Bᵀ y` of one plane.
+    pub fn blur_adjoint(&self, y: &Plane) -> Plane {
+        assert!(y.width == self.width && y.height == self.height);
+        let lanes: Vec<[f32; 1]> = y.data.iter().map(|&v| [v]).collect();
+        let mut out = vec![[0.0f32; 1]; lanes.len()];
+        self.scatter(&lanes, &mut out, &mut Vec::new());
+        Plane::from_vec(
+            self.width,
+            self.height,
+            out.into_iter().map(|v| v[0]).collect(),
+        )
+    }
+
+    fn padded_width(&self) -> usize {
+        self.width + 2 * self.pad
+    }
+
+    /// Mirror source of every padded column and row.
+    fn mirror_tables(&self) -> (Vec<usize>, Vec<usize>) {
+        let p = self.pad as isize;
+        let xs = (0..self.padded_width() as isize)
+            .map(|i| mirror_index(i - p, self.width))
+            .collect();
+        let ys = (0..(self.height + 2 * self.pad) as isize)
+            .map(|i| mirror_index(i - p, self.height))
+            .collect();
+        (xs, ys)
+    }
+
+    /// `out = B x`, pixels of `C` lanes; `padded` is scratch space reused across calls.
+    pub(crate) fn gather<const C: usize>(
+        &self,
+        x: &[[f32; C]],
+        out: &mut [[f32; C]],
+        padded: &mut Vec<[f32; C]>,
+    ) {
+        let (w, pw) = (self.width, self.padded_width());
+        let (xs, ys) = self.mirror_tables();
+        padded.clear();
+        for &sy in &ys {
+            padded.extend(xs.iter().map(|&sx| x[sy * w + sx]));
+        }
+        let p = self.pad as isize;
+        for py in 0..self.height {
+            for px in 0..w {
+                let kernel = &self.kernels[self.kernel_of[py * w + px] as usize];
+                let mut acc = [0.0f32; C];
+                for s in &kernel.spans {
+                    let base = ((py as isize + p + s.dy) as usize) * pw
+                        + (px as isize + p + s.dx0) as usize;
+                    let src = &padded[base..base + s.len];
+                    let wts = &kernel.weights[s.start..s.start + s.len];
+                    for (v, &k) in src.iter().zip(wts) {
+                        for c in 0..C {
+                            acc[c] += k * v[c];
+                        }
+                    }
+                }
+                out[py * w + px] = acc;
+            }
+        }
+    }
+
+    /// `out = Bᵀ y`, the exact adjoint of [`Self::gather`].
+    pub(crate) fn scatter<const C: usize>(
+        &self,
+        y: &[[f32; C]],
+        out: &mut [[f32; C]],
+        padded: &mut Vec<[f32; C]>,
+    ) {
+        let (w, pw) = (self.width, self.padded_width());
+        padded.clear();
+        padded.resize(pw * (self.height + 2 * self.pad), [0.0; C]);
+        let p = self.pad as isize;
+        for py in 0..self.height {
+            for px in 0..w {
+                let kernel = &self.kernels[self.kernel_of[py * w + px] as usize];
+                let v = y[py * w + px];
+                for s in &kernel.spans {
+                    let base = ((py as isize + p + s.dy) as usize) * pw
+                        + (px as isize + p + s.dx0) as usize;
+                    let dst = &mut padded[base..base + s.len];
+                    let wts = &kernel.weights[s.start..s.start + s.len];
+                    for (d, &k) in dst.iter_mut().zip(wts) {
+                        for c in 0..C {
+                            d[c] += k * v[c];
+                        }
+                    }
+                }
+            }
+        }
+        // Fold the padding back onto the pixels it mirrors (the adjoint of mirror padding).
+        out.fill([0.0; C]);
+        let (xs, ys) = self.mirror_tables();
+        for (iy, &sy) in ys.iter().enumerate() {
+            let row = &padded[iy * pw..(iy + 1) * pw];
+            for (v, &sx) in row.iter().zip(&xs) {
+                let o = &mut out[sy * w + sx];
+                for c in 0..C {
+                    o[c] += v[c];
+                }
+            }
+        }
+    }
+
+    /// Diagonal of BᵀB, up to the mirror folding of taps that land on the same pixel (used as
+    /// a Jacobi preconditioner, where any positive approximation is valid).
+    pub(crate) fn normal_diagonal(&self) -> Vec<f32> {
+        let (w, pw) = (self.width, self.padded_width());
+        let mut padded = vec![0.0f32; pw * (self.height + 2 * self.pad)];
+        let p = self.pad as isize;
+        for py in 0..self.height {
+            for px in 0..w {
+                let kernel = &self.kernels[self.kernel_of[py * w + px] as usize];
+                for s in &kernel.spans {
+                    let base = ((py as isize + p + s.dy) as usize) * pw
+                        + (px as isize + p + s.dx0) as usize;
+                    let wts = &kernel.weights[s.start..s.start + s.len];
+                    for (d, &k) in padded[base..base + s.len].iter_mut().zip(wts) {
+                        *d += k * k;
+                    }
+                }
+            }
+        }
+        let mut out = vec![0.0f32; w * self.height];
+        let (xs, ys) = self.mirror_tables();
+        for (iy, &sy) in ys.iter().enumerate() {
+            for (ix, &sx) in xs.iter().enumerate() {
+                out[sy * w + sx] += padded[iy * pw + ix];
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random_plane(w: usize, h: usize, lo: f32, hi: f32, rng: &mut ChaCha8Rng) -> Plane {
+        Plane::from_fn(w, h, |_, _| rng.random_range(lo..hi))
+    }
+
+    #[test]
+    fn scatter_is_the_exact_adjoint_of_gather() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        // Small sizes too, so kernels wider than the image exercise repeated mirroring.
+        for &(w, h) in &[(37, 29), (5, 9), (64, 3)] {
+            let map = random_plane(w, h, 0.3, 6.5, &mut rng);
+            let b = SpatialBlur::new(&map).unwrap();
+            let x = random_plane(w, h, -1.0, 1.0, &mut rng);
+            let y = random_plane(w, h, -1.0, 1.0, &mut rng);
+            let bx = b.blur(&x);
+            let bty = b.blur_adjoint(&y);
+            let dot = |a: &Plane, b: &Plane| -> f64 {
+                a.data
+                    .iter()
+                    .zip(&b.data)
+                    .map(|(&p, &q)| p as f64 * q as f64)
+                    .sum()
+            };
+            let (lhs, rhs) = (dot(&bx, &y), dot(&x, &bty));
+            let scale = dot(&bx, &bx).sqrt() * dot(&y, &y).sqrt();
+            assert!(
+                (lhs - rhs).abs() <= 1e-5 * scale,
+                "{w}×{h}: ⟨Bx,y⟩ = {lhs}, ⟨x,Bᵀy⟩ = {rhs}"
+            );
+        }
+    }
+
+    #[test]
+    fn uniform_map_matches_direct_mirror_convolution() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let x = random_plane(23, 17, 0.0, 1.0, &mut rng);
+        let r = 2.35;
+        let b = SpatialBlur::new(&Plane::filled(23, 17, r)).unwrap();
+        let got = b.blur(&x);
+        let k = psf::disk_kernel(quantise_radius(r));
+        let half = k.half as isize;
+        for y in 0..17 {
+            for xx in 0..23 {
+                let mut want = 0.0f32;
+                for dy in -half..=half {
+                    for dx in -half..=half {
+                        want += k.at(dx, dy) * x.get_mirror(xx as isize - dx, y as isize - dy);
+                    }
+                }
+                assert!((got.get(xx, y) - want).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn blur_preserves_constants_and_delta_map_is_identity() {
+        let map = Plane::from_fn(20, 20, |x, _| 0.5 + x as f32 * 0.3);
+        let b = SpatialBlur::new(&map).unwrap();
+        let out = b.blur(&Plane::filled(20, 20, 0.7));
+        assert!(out.data.iter().all(|&v| (v - 0.7).abs() < 1e-5));
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let x = random_plane(9, 8, 0.0, 1.0, &mut rng);
+        let id = SpatialBlur::new(&Plane::filled(9, 8, 0.5)).unwrap();
+        assert_eq!(id.blur(&x), x);
+    }
+
+    #[test]
+    fn non_finite_map_is_refused() {
+        let mut map = Plane::filled(4, 4, 1.0);
+        map.set(2, 1, f32::NAN);
+        let err = SpatialBlur::new(&map).unwrap_err().to_string();
+        assert!(err.contains("(2, 1)"), "{err}");
+    }
+}

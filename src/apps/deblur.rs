@@ -1,0 +1,379 @@
+//! Non-blind, spatially varying deconvolution with a defocus map (paper eq. 7, SPEC §7):
+//! min_x ‖Bx − y‖² + λ(‖D_h x‖_α^α + ‖D_v x‖_α^α), by IRLS with preconditioned CG.
+//!
+//! IRLS replaces |u|^α by its quadratic majoriser (α/2)·w·u², w = max(|u|, floor)^(α−2) at the
+//! current estimate, so each pass solves the normal equations
+//! (BᵀB + (λα/2)(D_hᵀW_hD_h + D_vᵀW_vD_v)) x = Bᵀy. The α/2 factor makes the fixed point the
+//! stationary point of eq. 7 itself (the SPEC gives the weights, not the scaling).
+//! The colour channels share B, so they are solved as one block-diagonal system: one CG whose
+//! vectors hold all channels of a pixel together, and one pass over the kernels per product.
+
+use serde::{Deserialize, Serialize};
+
+use super::blur::SpatialBlur;
+use crate::error::{DmeError, Result};
+use crate::imageio::ColorImage;
+use crate::plane::Plane;
+
+/// Settings of the deconvolution; the defaults are the paper's (λ, α) and SPEC §7's solver.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct DeblurConfig {
+    /// Weight λ of the hyper-Laplacian gradient prior.
+    pub lambda: f32,
+    /// Exponent α of the prior.
+    pub alpha: f32,
+    /// Gradients below this magnitude get the weight of this magnitude (keeps w finite).
+    pub weight_floor: f32,
+    /// IRLS passes (re-weightings); each warm-starts from the previous solution.
+    pub irls_passes: usize,
+    /// CG iterations per pass at most.
+    pub cg_max_iterations: usize,
+    /// CG stops when ‖residual‖ ≤ tolerance · ‖Bᵀy‖.
+    pub cg_tolerance: f32,
+}
+
+impl Default for DeblurConfig {
+    fn default() -> Self {
+        DeblurConfig {
+            lambda: 2e-3,
+            alpha: 0.8,
+            weight_floor: 0.01,
+            irls_passes: 4,
+            cg_max_iterations: 200,
+            cg_tolerance: 1e-3,
+        }
+    }
+}
+
+impl DeblurConfig {
+    fn validate(&self) -> Result<()> {
+        let ok = self.lambda >= 0.0
+            && self.lambda.is_finite()
+            && self.alpha > 0.0
+            && self.alpha <= 2.0
+            && self.weight_floor > 0.0
+            && self.irls_passes >= 1
+            && self.cg_tolerance > 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(DmeError::Config(format!(
+                "deblurring needs λ ≥ 0, 0 < α ≤ 2, floor > 0, ≥ 1 pass, tolerance > 0: {self:?}"
+            )))
+        }
+    }
+}
+
+/// What the solver did: CG iterations of every IRLS pass.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct DeblurStats {
+    pub cg_iterations: Vec<usize>,
+}
+
+/// Deblur a photograph (grey or RGB) with its defocus map; the result keeps the input's bit
+/// depth. The map must have the image's size.
+pub fn deblur_image(
+    image: &ColorImage,
+    map: &Plane,
+    cfg: &DeblurConfig,
+) -> Result<(ColorImage, DeblurStats)> {
+    let (channels, stats) = deblur_planes(&image.channels, map, cfg)?;
+    Ok((
+        ColorImage {
+            channels,
+            bit_depth: image.bit_depth,
+        },
+        stats,
+    ))
+}
+
+/// Deblur 1 to 4 planes of one image together (they share the blur of `map`).
+pub fn deblur_planes(
+    channels: &[Plane],
+    map: &Plane,
+    cfg: &DeblurConfig,
+) -> Result<(Vec<Plane>, DeblurStats)> {
+    cfg.validate()?;
+    let first = channels
+        .first()
+        .ok_or_else(|| DmeError::Other("deblurring needs at least one channel".into()))?;
+    if channels.len() > 4 || channels.iter().any(|c| !c.same_size(first)) {
+        return Err(DmeError::Other(
+            "deblurring takes 1 to 4 channels of one size".into(),
+        ));
+    }
+    if !map.same_size(first) {
+        return Err(DmeError::ImageSize {
+            width: first.width,
+            height: first.height,
+            message: format!(
+                "the defocus map is {}×{}: it must have the image's size",
+                map.width, map.height
+            ),
+        });
+    }
+    let blur = SpatialBlur::new(map)?;
+    if channels.len() == 1 {
+        solve_lanes::<1>(&blur, channels, cfg)
+    } else {
+        // Four lanes even for RGB: a pixel is then one SIMD register; the spare lane stays 0.
+        solve_lanes::<4>(&blur, channels, cfg)
+    }
+}
+
+fn solve_lanes<const C: usize>(
+    blur: &SpatialBlur,
+    channels: &[Plane],
+    cfg: &DeblurConfig,
+) -> Result<(Vec<Plane>, DeblurStats)> {
+    let n = channels[0].len();
+    let mut y = vec![[0.0f32; C]; n];
+    for (c, plane) in channels.iter().enumerate() {
+        for (px, &v) in y.iter_mut().zip(&plane.data) {
+            px[c] = v;
+        }
+    }
+    let mut solver = Solver::<C>::new(blur, cfg);
+    let mut rhs = vec![[0.0f32; C]; n];
+    blur.scatter(&y, &mut rhs, &mut solver.scratch);
+    let mut x = y.clone();
+    let mut stats = DeblurStats::default();
+    for _ in 0..cfg.irls_passes {
+        solver.reweight(&x);
+        stats.cg_iterations.push(solver.pcg(&rhs, &mut x));
+    }
+    let out = (0..channels.len())
+        .map(|c| {
+            Plane::from_vec(
+                channels[0].width,
+                channels[0].height,
+                x.iter().map(|px| px[c]).collect(),
+            )
+        })
+        .collect();
+    Ok((out, stats))
+}
+
+/// The normal-equation operator of one IRLS pass and the buffers CG reuses.
+struct Solver<'a, const C: usize> {
+    blur: &'a SpatialBlur,
+    cfg: &'a DeblurConfig,
+    /// λα/2: the prior's weight in the normal equations.
+    mu: f32,
+    /// IRLS weights of the horizontal and vertical differences (0 where a difference leaves the
+    /// image: the derivatives are "valid" differences, no wrap).
+    wh: Vec<[f32; C]>,
+    wv: Vec<[f32; C]>,
+    /// Inverse of the Jacobi preconditioner.
+    inv_diag: Vec<[f32; C]>,
+    /// diag(BᵀB), fixed for the whole solve.
+    blur_diag: Vec<f32>,
+    blurred: Vec<[f32; C]>,
+    scratch: Vec<[f32; C]>,
+}
+
+impl<'a, const C: usize> Solver<'a, C> {
+    fn new(blur: &'a SpatialBlur, cfg: &'a DeblurConfig) -> Self {
+        let n = blur.width() * blur.height();
+        Solver {
+            blur,
+            cfg,
+            mu: cfg.lambda * cfg.alpha / 2.0,
+            wh: vec![[0.0; C]; n],
+            wv: vec![[0.0; C]; n],
+            inv_diag: vec![[0.0; C]; n],
+            blur_diag: blur.normal_diagonal(),
+            blurred: vec![[0.0; C]; n],
+            scratch: Vec::new(),
+        }
+    }
+
+    /// IRLS weights w = max(|Dx|, floor)^(α−2) at `x`, and the preconditioner that goes with them.
+    #[allow(clippy::needless_range_loop)] // lane c indexes several neighbouring pixels at once
+    fn reweight(&mut self, x: &[[f32; C]]) {
+        let (w, h) = (self.blur.width(), self.blur.height());
+        let (floor, e) = (self.cfg.weight_floor, self.cfg.alpha - 2.0);
+        let weight = |d: f32| d.abs().max(floor).powf(e);
+        for row in 0..h {
+            for col in 0..w {
+                let i = row * w + col;
+                for c in 0..C {
+                    self.wh[i][c] = if col + 1 < w {
+                        weight(x[i + 1][c] - x[i][c])
+                    } else {
+                        0.0
+                    };
+                    self.wv[i][c] = if row + 1 < h {
+                        weight(x[i + w][c] - x[i][c])
+                    } else {
+                        0.0
+                    };
+                }
+            }
+        }
+        for i in 0..w * h {
+            for c in 0..C {
+                let mut d = self.wh[i][c] + self.wv[i][c];
+                if i % w > 0 {
+                    d += self.wh[i - 1][c];
+                }
+                if i >= w {
+                    d += self.wv[i - w][c];
+                }
+                self.inv_diag[i][c] = 1.0 / (self.blur_diag[i] + self.mu * d);
+            }
+        }
+    }
+
+    /// out = (BᵀB + μ(D_hᵀW_hD_h + D_vᵀW_vD_v)) p
+    fn apply(&mut self, p: &[[f32; C]], out: &mut [[f32; C]]) {
+        self.blur.gather(p, &mut self.blurred, &mut self.scratch);
+        self.blur.scatter(&self.blurred, out, &mut self.scratch);
+        let (w, n, mu) = (self.blur.width(), p.len(), self.mu);
+        for i in 0..n {
+            for c in 0..C {
+                if self.wh[i][c] != 0.0 {
+                    let g = mu * self.wh[i][c] * (p[i + 1][c] - p[i][c]);
+                    out[i][c] -= g;
+                    out[i + 1][c] += g;
+                }
+                if self.wv[i][c] != 0.0 {
+                    let g = mu * self.wv[i][c] * (p[i + w][c] - p[i][c]);
+                    out[i][c] -= g;
+                    out[i + w][c] += g;
+                }
+            }
+        }
+    }
+
+    /// Jacobi-preconditioned CG on the current normal equations from `x`; returns iterations.
+    fn pcg(&mut self, rhs: &[[f32; C]], x: &mut [[f32; C]]) -> usize {
+        let n = x.len();
+        let mut q = vec![[0.0f32; C]; n];
+        self.apply(x, &mut q);
+        let mut r: Vec<[f32; C]> = rhs.iter().zip(&q).map(|(b, a)| sub(b, a)).collect();
+        let mut z: Vec<[f32; C]> = r
+            .iter()
+            .zip(&self.inv_diag)
+            .map(|(r, m)| mul(r, m))
+            .collect();
+        let mut p = z.clone();
+        let mut rz = dot(&r, &z);
+        let stop = (self.cfg.cg_tolerance as f64).powi(2) * dot(rhs, rhs);
+        for it in 0..self.cfg.cg_max_iterations {
+            if dot(&r, &r) <= stop {
+                return it;
+            }
+            self.apply(&p, &mut q);
+            let pq = dot(&p, &q);
+            if pq <= 0.0 || !pq.is_finite() {
+                return it;
+            }
+            let a = (rz / pq) as f32;
+            for i in 0..n {
+                for c in 0..C {
+                    x[i][c] += a * p[i][c];
+                    r[i][c] -= a * q[i][c];
+                }
+            }
+            for i in 0..n {
+                z[i] = mul(&r[i], &self.inv_diag[i]);
+            }
+            let rz_new = dot(&r, &z);
+            let beta = (rz_new / rz) as f32;
+            rz = rz_new;
+            for i in 0..n {
+                for c in 0..C {
+                    p[i][c] = z[i][c] + beta * p[i][c];
+                }
+            }
+        }
+        self.cfg.cg_max_iterations
+    }
+}
+
+fn sub<const C: usize>(a: &[f32; C], b: &[f32; C]) -> [f32; C] {
+    std::array::from_fn(|c| a[c] - b[c])
+}
+
+fn mul<const C: usize>(a: &[f32; C], b: &[f32; C]) -> [f32; C] {
+    std::array::from_fn(|c| a[c] * b[c])
+}
+
+/// Dot product accumulated in f64 (CG's scalars need more than f32 over 10⁵ pixels).
+fn dot<const C: usize>(a: &[[f32; C]], b: &[[f32; C]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(u, v)| (0..C).map(|c| u[c] * v[c]).sum::<f32>() as f64)
+        .sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::apps::metrics::psnr;
+
+    /// A sharp test image with edges and texture: blocks plus a sine grating.
+    fn test_image(w: usize, h: usize) -> Plane {
+        Plane::from_fn(w, h, |x, y| {
+            let block = if (x / 12 + y / 9) % 2 == 0 {
+                0.75
+            } else {
+                0.25
+            };
+            let grating = 0.15 * ((x as f32 * 0.7).sin() * (y as f32 * 0.45).cos());
+            (block + grating).clamp(0.0, 1.0)
+        })
+    }
+
+    #[test]
+    fn uniform_disk_blur_is_undone_with_the_true_map() {
+        let sharp = test_image(64, 56);
+        let map = Plane::filled(64, 56, 2.5);
+        let blurry = SpatialBlur::new(&map).unwrap().blur(&sharp);
+        let (out, stats) =
+            deblur_planes(&[blurry.clone()], &map, &DeblurConfig::default()).unwrap();
+        let (before, after) = (psnr(&[blurry], &[sharp.clone()]), psnr(&out, &[sharp]));
+        assert!(
+            after > before + 4.0,
+            "PSNR {before:.2} → {after:.2} dB ({stats:?})"
+        );
+    }
+
+    #[test]
+    fn colour_channels_batched_equal_channels_solved_alone() {
+        let sharp = test_image(40, 30);
+        let map = Plane::from_fn(40, 30, |x, _| 0.5 + x as f32 * 0.12);
+        let blur = SpatialBlur::new(&map).unwrap();
+        let chans: Vec<Plane> = (0..3)
+            .map(|c| blur.blur(&sharp.map(|v| v * (0.5 + 0.2 * c as f32))))
+            .collect();
+        let cfg = DeblurConfig {
+            cg_tolerance: 1e-6,
+            cg_max_iterations: 500,
+            ..DeblurConfig::default()
+        };
+        let (together, _) = deblur_planes(&chans, &map, &cfg).unwrap();
+        for c in 0..3 {
+            let (alone, _) = deblur_planes(&chans[c..c + 1], &map, &cfg).unwrap();
+            let d = psnr(&[together[c].clone()], &[alone[0].clone()]);
+            assert!(
+                d > 50.0,
+                "channel {c}: batched vs alone differ, PSNR {d:.1}"
+            );
+        }
+    }
+
+    #[test]
+    fn map_of_another_size_is_refused() {
+        let err = deblur_planes(
+            &[Plane::new(8, 8)],
+            &Plane::filled(8, 7, 1.0),
+            &DeblurConfig::default(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("8×7"), "{err}");
+    }
+}
