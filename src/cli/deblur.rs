@@ -1,8 +1,158 @@
-//! `dme deblur` (not implemented yet).
+//! `dme deblur`: a photograph and its defocus map in, the deblurred photograph out.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use dme::apps::DeblurConfig;
+use dme::{EstimateOptions, Method, Plane, Timings};
 
 #[derive(clap::Args)]
-pub struct Args {}
+#[command(
+    after_long_help = "Solves min_x ‖Bx − y‖² + λ(‖D_h x‖_α^α + ‖D_v x‖_α^α) with B the \
+per-pixel disk blur of the map (IRLS + CG). The output is a PNG with the input's bit depth \
+(8 or 16).\n\nExamples:\n  dme deblur photo.png -o sharp.png                 (estimates the map first)\n  \
+dme deblur photo.png --map map.exr -o sharp.png --timings"
+)]
+pub struct Args {
+    /// Input photograph: PNG, JPEG or TIFF; 8/16-bit; grey, RGB or RGBA.
+    input: PathBuf,
+    /// Defocus map of the photograph (.exr, .png radius × 1000, .npy); default: estimate it.
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// Output image (.png).
+    #[arg(short, long)]
+    output: PathBuf,
+    #[command(flatten)]
+    estimator: Estimator,
+    /// Weight λ of the gradient prior.
+    #[arg(long, default_value_t = 2e-3)]
+    lambda: f32,
+    /// Exponent α of the hyper-Laplacian prior.
+    #[arg(long, default_value_t = 0.8)]
+    alpha: f32,
+    /// IRLS passes.
+    #[arg(long, default_value_t = 4)]
+    passes: usize,
+    /// CG stops at this residual relative to ‖Bᵀy‖ (or after --cg-iterations).
+    #[arg(long, default_value_t = DeblurConfig::default().cg_tolerance)]
+    cg_tolerance: f32,
+    /// CG iterations per IRLS pass at most.
+    #[arg(long, default_value_t = DeblurConfig::default().cg_max_iterations)]
+    cg_iterations: usize,
+    /// Print the time of each stage (and CG iterations) to stderr.
+    #[arg(long)]
+    timings: bool,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'dme deblur' is not implemented yet")
+/// How to get a map when none is given (shared with `dme detect`).
+#[derive(clap::Args)]
+pub struct Estimator {
+    /// Method that estimates the map when --map is not given: ml, ml1, rtf, full, zhuo-sim,
+    /// variance-ratio, structure.
+    #[arg(short, long, default_value = "ml")]
+    method: Method,
+    /// Model file for the rtf/full methods (default: the model shipped inside dme).
+    #[arg(long)]
+    model: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    require_png(&args.output)?;
+    let cfg = DeblurConfig {
+        lambda: args.lambda,
+        alpha: args.alpha,
+        irls_passes: args.passes,
+        cg_tolerance: args.cg_tolerance,
+        cg_max_iterations: args.cg_iterations,
+        ..DeblurConfig::default()
+    };
+    let mut timings = Timings::default();
+    let image = timings.time("load", || dme::imageio::load_image(&args.input))?;
+    let map = obtain_map(
+        &args.input,
+        &image,
+        args.map.as_deref(),
+        &args.estimator,
+        &mut timings,
+    )?;
+    let (sharp, stats) = timings
+        .time("deblur", || dme::apps::deblur_image(&image, &map, &cfg))
+        .with_context(|| format!("{}", args.input.display()))?;
+    timings.time("write", || {
+        dme::imageio::write_color_png(&args.output, &sharp.channels, sharp.bit_depth)
+    })?;
+    if args.timings {
+        eprintln!(
+            "{}:\n{}CG iterations per IRLS pass: {:?}",
+            args.input.display(),
+            timings.report(),
+            stats.cg_iterations
+        );
+    }
+    Ok(())
+}
+
+pub(super) fn require_png(path: &Path) -> anyhow::Result<()> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    if ext.as_deref() != Some("png") {
+        bail!(
+            "{}: the output is written as PNG: use a .png name",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// The map from `--map` (checked against the image size) or estimated with the chosen method.
+pub(super) fn obtain_map(
+    input: &Path,
+    image: &dme::imageio::ColorImage,
+    map_path: Option<&Path>,
+    estimator: &Estimator,
+    timings: &mut Timings,
+) -> anyhow::Result<Plane> {
+    if let Some(path) = map_path {
+        let map = timings.time("load map", || dme::imageio::read_map(path))?;
+        if map.width != image.width() || map.height != image.height() {
+            bail!(
+                "{}: the map is {}×{} but the image {} is {}×{}",
+                path.display(),
+                map.width,
+                map.height,
+                input.display(),
+                image.width(),
+                image.height()
+            );
+        }
+        return Ok(map);
+    }
+    let model = if estimator.method.needs_model() {
+        let model = match &estimator.model {
+            Some(p) => dme::rtf::Model::load(p)?,
+            None => dme::rtf::Model::embedded(estimator.method == Method::Full).with_context(
+                || {
+                    format!(
+                        "method '{}' needs a trained model and none is built in: pass --model or --map",
+                        estimator.method
+                    )
+                },
+            )?,
+        };
+        Some(model)
+    } else {
+        None
+    };
+    let luminance = image.luminance();
+    let map = dme::estimate(
+        &luminance,
+        estimator.method,
+        &EstimateOptions::default(),
+        model.as_ref(),
+        timings,
+    )
+    .with_context(|| format!("{}", input.display()))?;
+    Ok(map)
 }

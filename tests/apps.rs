@@ -1,0 +1,308 @@
+//! `dme deblur` and `dme detect` run as a user runs them, including bad inputs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use dme::apps::metrics::psnr;
+use dme::apps::SpatialBlur;
+use dme::imageio::{load_image, write_color_png, write_map};
+use dme::Plane;
+
+fn dme(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dme"))
+        .args(args.iter().map(|a| a.as_ref()))
+        .output()
+        .expect("run dme")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A sharp RGB test picture: coloured blocks and a grating.
+fn sharp_rgb(w: usize, h: usize) -> Vec<Plane> {
+    (0..3)
+        .map(|c| {
+            Plane::from_fn(w, h, |x, y| {
+                let block = if (x / 10 + y / 7 + c) % 2 == 0 {
+                    0.8
+                } else {
+                    0.2
+                };
+                let grating = 0.1 * ((x as f32 * (0.6 + 0.1 * c as f32)).sin());
+                (block + grating).clamp(0.0, 1.0)
+            })
+        })
+        .collect()
+}
+
+struct Fixture {
+    dir: tempfile::TempDir,
+    sharp: Vec<Plane>,
+    blurry: Vec<Plane>,
+}
+
+impl Fixture {
+    /// `blurry.png` (8-bit RGB) blurred uniformly with r = `radius`, `map.exr` its true map.
+    fn new(w: usize, h: usize, radius: f32) -> Fixture {
+        let dir = tempfile::tempdir().unwrap();
+        let map = Plane::filled(w, h, radius);
+        let blur = SpatialBlur::new(&map).unwrap();
+        let sharp = sharp_rgb(w, h);
+        let blurry: Vec<Plane> = sharp.iter().map(|c| blur.blur(c)).collect();
+        write_color_png(&dir.path().join("blurry.png"), &blurry, 8).unwrap();
+        write_map(&dir.path().join("map.exr"), &map).unwrap();
+        Fixture { dir, sharp, blurry }
+    }
+    fn path(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+}
+
+fn assert_failed_without_output(o: &Output, out: &Path, needles: &[&str]) {
+    assert!(!o.status.success(), "expected failure, got success");
+    let err = stderr(o);
+    for n in needles {
+        assert!(err.contains(n), "stderr lacks {n:?}: {err}");
+    }
+    assert!(!out.exists(), "{} was written", out.display());
+    let leftovers: Vec<_> = std::fs::read_dir(out.parent().unwrap())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".part"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+}
+
+#[test]
+fn deblur_with_the_true_map_raises_psnr() {
+    let f = Fixture::new(48, 40, 2.0);
+    let out = f.path("sharp.png");
+    let o = dme(&[
+        &"deblur",
+        &f.path("blurry.png"),
+        &"--map",
+        &f.path("map.exr"),
+        &"-o",
+        &out,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = load_image(&out).unwrap();
+    assert_eq!((img.width(), img.height(), img.channels.len()), (48, 40, 3));
+    assert_eq!(img.bit_depth, 8);
+    let (before, after) = (psnr(&f.blurry, &f.sharp), psnr(&img.channels, &f.sharp));
+    assert!(after > before + 3.0, "PSNR {before:.2} → {after:.2}");
+}
+
+#[test]
+fn deblur_keeps_16_bit_depth_and_grey() {
+    let f = Fixture::new(24, 20, 1.5);
+    let grey = f.path("grey16.png");
+    write_color_png(&grey, &f.blurry[..1], 16).unwrap();
+    let out = f.path("out16.png");
+    let o = dme(&[&"deblur", &grey, &"--map", &f.path("map.exr"), &"-o", &out]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = load_image(&out).unwrap();
+    assert_eq!((img.bit_depth, img.channels.len()), (16, 1));
+}
+
+#[test]
+fn deblur_bad_inputs_fail_clearly_and_write_nothing() {
+    let f = Fixture::new(16, 12, 1.5);
+    let out = f.path("out.png");
+    // Missing photograph.
+    let o = dme(&[
+        &"deblur",
+        &f.path("nope.png"),
+        &"--map",
+        &f.path("map.exr"),
+        &"-o",
+        &out,
+    ]);
+    assert_failed_without_output(&o, &out, &["nope.png", "no such file"]);
+    // Missing map.
+    let o = dme(&[
+        &"deblur",
+        &f.path("blurry.png"),
+        &"--map",
+        &f.path("none.exr"),
+        &"-o",
+        &out,
+    ]);
+    assert_failed_without_output(&o, &out, &["none.exr", "no such file"]);
+    // Map of the wrong size.
+    let small = f.path("small.exr");
+    write_map(&small, &Plane::filled(15, 12, 1.0)).unwrap();
+    let o = dme(&[
+        &"deblur",
+        &f.path("blurry.png"),
+        &"--map",
+        &small,
+        &"-o",
+        &out,
+    ]);
+    assert_failed_without_output(&o, &out, &["small.exr", "15×12", "16×12"]);
+    // Unknown map extension.
+    let txt = f.path("map.txt");
+    std::fs::write(&txt, "1 2 3").unwrap();
+    let o = dme(&[
+        &"deblur",
+        &f.path("blurry.png"),
+        &"--map",
+        &txt,
+        &"-o",
+        &out,
+    ]);
+    assert_failed_without_output(&o, &out, &["map.txt", "extension"]);
+    // Unknown output extension.
+    let jpg = f.path("out.jpg");
+    let o = dme(&[
+        &"deblur",
+        &f.path("blurry.png"),
+        &"--map",
+        &f.path("map.exr"),
+        &"-o",
+        &jpg,
+    ]);
+    assert_failed_without_output(&o, &jpg, &["out.jpg", ".png"]);
+    // Not an image.
+    let fake = f.path("fake.png");
+    std::fs::write(&fake, "not a png").unwrap();
+    let o = dme(&[&"deblur", &fake, &"--map", &f.path("map.exr"), &"-o", &out]);
+    assert_failed_without_output(&o, &out, &["fake.png"]);
+}
+
+#[test]
+fn detect_thresholds_the_map_between_its_extremes() {
+    let f = Fixture::new(20, 10, 1.0);
+    // Left half r = 1, right half r = 5: τ(β = 0.2) = 1.8, so the right half is blurred.
+    let map = Plane::from_fn(20, 10, |x, _| if x < 10 { 1.0 } else { 5.0 });
+    let map_path = f.path("halves.npy");
+    write_map(&map_path, &map).unwrap();
+    let out = f.path("mask.png");
+    let o = dme(&[
+        &"detect",
+        &f.path("blurry.png"),
+        &"--map",
+        &map_path,
+        &"-o",
+        &out,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mask = load_image(&out).unwrap();
+    assert_eq!(mask.bit_depth, 8);
+    for y in 0..10 {
+        for x in 0..20 {
+            let want = if x < 10 { 0.0 } else { 1.0 };
+            assert_eq!(mask.channels[0].get(x, y), want, "({x}, {y})");
+        }
+    }
+}
+
+#[test]
+fn detect_bad_inputs_fail_clearly_and_write_nothing() {
+    let f = Fixture::new(16, 12, 1.5);
+    let out = f.path("mask.png");
+    let o = dme(&[
+        &"detect",
+        &f.path("blurry.png"),
+        &"--map",
+        &f.path("map.exr"),
+        &"-o",
+        &out,
+        &"--beta",
+        &"1.5",
+    ]);
+    assert_failed_without_output(&o, &out, &["--beta", "[0, 1]"]);
+    let o = dme(&[
+        &"detect",
+        &f.path("gone.png"),
+        &"--map",
+        &f.path("map.exr"),
+        &"-o",
+        &out,
+    ]);
+    assert_failed_without_output(&o, &out, &["gone.png", "no such file"]);
+    let small = f.path("small.npy");
+    write_map(&small, &Plane::filled(16, 11, 1.0)).unwrap();
+    let o = dme(&[
+        &"detect",
+        &f.path("blurry.png"),
+        &"--map",
+        &small,
+        &"-o",
+        &out,
+    ]);
+    assert_failed_without_output(&o, &out, &["small.npy", "16×11"]);
+    let tif = f.path("mask.tif");
+    let o = dme(&[
+        &"detect",
+        &f.path("blurry.png"),
+        &"--map",
+        &f.path("map.exr"),
+        &"-o",
+        &tif,
+    ]);
+    assert_failed_without_output(&o, &tif, &["mask.tif", ".png"]);
+}
+
+/// Writes a 360×360 RGB timing fixture (blurred with a varying map) into $DME_APPS_FIXTURE:
+/// `DME_APPS_FIXTURE=/tmp/fx DME_APPS_SOURCE=photo.png cargo test --release --test apps --
+/// --ignored write_timing_fixture`, then
+/// `time target/release/dme deblur /tmp/fx/blurry.png --map /tmp/fx/map.exr -o out.png`.
+/// The sharp source is the centre 360×360 of $DME_APPS_SOURCE (or the test pattern), also
+/// written as `sharp.png`.
+#[test]
+#[ignore]
+fn write_timing_fixture() {
+    let Some(dir) = std::env::var_os("DME_APPS_FIXTURE") else {
+        eprintln!("DME_APPS_FIXTURE not set: nothing written");
+        return;
+    };
+    let dir = PathBuf::from(dir);
+    let sharp: Vec<Plane> = match std::env::var_os("DME_APPS_SOURCE") {
+        Some(src) => {
+            let img = load_image(Path::new(&src)).unwrap();
+            let (x0, y0) = ((img.width() - 360) / 2, (img.height() - 360) / 2);
+            img.channels
+                .iter()
+                .map(|c| c.crop(x0, y0, 360, 360))
+                .collect()
+        }
+        None => sharp_rgb(360, 360),
+    };
+    write_color_png(&dir.join("sharp.png"), &sharp, 8).unwrap();
+    let (w, h) = (sharp[0].width, sharp[0].height);
+    // Ramp 0.5 → 6 across, with an in-focus disk in the middle: a mix of all kernel sizes.
+    let map = Plane::from_fn(w, h, |x, y| {
+        let (dx, dy) = (x as f32 - w as f32 / 2.0, y as f32 - h as f32 / 2.0);
+        if dx * dx + dy * dy < (w as f32 / 5.0).powi(2) {
+            0.8
+        } else {
+            0.5 + 5.5 * x as f32 / (w - 1) as f32
+        }
+    });
+    let blur = SpatialBlur::new(&map).unwrap();
+    let blurry: Vec<Plane> = sharp.iter().map(|c| blur.blur(c)).collect();
+    write_color_png(&dir.join("blurry.png"), &blurry, 8).unwrap();
+    write_map(&dir.join("map.exr"), &map).unwrap();
+}
+
+/// PSNR/SSIM of $DME_APPS_TEST against $DME_APPS_REF (a measuring aid, not a check).
+#[test]
+#[ignore]
+fn print_quality() {
+    let (Some(a), Some(b)) = (
+        std::env::var_os("DME_APPS_TEST"),
+        std::env::var_os("DME_APPS_REF"),
+    ) else {
+        return;
+    };
+    let a = load_image(Path::new(&a)).unwrap();
+    let b = load_image(Path::new(&b)).unwrap();
+    eprintln!(
+        "PSNR {:.3} dB, SSIM {:.4}",
+        psnr(&a.channels, &b.channels),
+        dme::apps::metrics::ssim(&a.channels, &b.channels)
+    );
+}
