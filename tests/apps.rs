@@ -306,3 +306,47 @@ fn print_quality() {
         dme::apps::metrics::ssim(&a.channels, &b.channels)
     );
 }
+
+/// Writes an example precision–recall figure to $DME_APPS_PLOT (to look at, not a check).
+#[test]
+#[ignore]
+fn write_example_plot() {
+    use dme::apps::evaluation::{DetectReport, MethodDetection};
+    use dme::apps::metrics::{pr_auc, PrPoint};
+    let Some(path) = std::env::var_os("DME_APPS_PLOT") else {
+        return;
+    };
+    let curve = |q: f64| -> Vec<PrPoint> {
+        (0..=100)
+            .map(|i| {
+                let recall = 1.0 - i as f64 / 100.0;
+                PrPoint {
+                    beta: i as f64 / 100.0,
+                    recall,
+                    precision: 1.0 - q * recall * recall,
+                    accuracy: 0.0,
+                }
+            })
+            .collect()
+    };
+    let methods = ["ml", "full", "zhuo-sim", "variance-ratio"]
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            let c = curve(0.2 + 0.12 * i as f64);
+            MethodDetection {
+                method: m.to_string(),
+                best_beta: 0.2,
+                best_accuracy: 0.8,
+                auc: pr_auc(&c),
+                curve: c,
+            }
+        })
+        .collect();
+    let report = DetectReport {
+        images: 1,
+        truth: "example".into(),
+        methods,
+    };
+    dme::apps::write_pr_plot(Path::new(&path), &report).unwrap();
+}

@@ -332,9 +332,16 @@ mod tests {
         let sharp = test_image(64, 56);
         let map = Plane::filled(64, 56, 2.5);
         let blurry = SpatialBlur::new(&map).unwrap().blur(&sharp);
-        let (out, stats) =
-            deblur_planes(&[blurry.clone()], &map, &DeblurConfig::default()).unwrap();
-        let (before, after) = (psnr(&[blurry], &[sharp.clone()]), psnr(&out, &[sharp]));
+        let (out, stats) = deblur_planes(
+            std::slice::from_ref(&blurry),
+            &map,
+            &DeblurConfig::default(),
+        )
+        .unwrap();
+        let (before, after) = (
+            psnr(&[blurry], std::slice::from_ref(&sharp)),
+            psnr(&out, &[sharp]),
+        );
         assert!(
             after > before + 4.0,
             "PSNR {before:.2} → {after:.2} dB ({stats:?})"

@@ -151,8 +151,9 @@ pub struct PrPoint {
 }
 
 /// Area under a precision–recall curve: trapezoids between the points sorted by recall, with
-/// the curve extended flat from its lowest-recall point to recall 0 and from its highest to
-/// recall 1 (so a curve of one point is a rectangle, and AUC ∈ [0, 1]).
+/// the curve extended flat from its lowest-recall point to recall 0. It is not extended past
+/// its highest recall: recall a detector never reaches earns no area (so one that detects
+/// nothing, precision 1 by convention at recall 0, scores 0). AUC ∈ [0, 1].
 pub fn pr_auc(points: &[PrPoint]) -> f64 {
     if points.is_empty() {
         return 0.0;
@@ -163,8 +164,7 @@ pub fn pr_auc(points: &[PrPoint]) -> f64 {
     for w in pts.windows(2) {
         area += (w[1].0 - w[0].0) * 0.5 * (w[0].1 + w[1].1);
     }
-    let last = pts[pts.len() - 1];
-    area + (1.0 - last.0) * last.1
+    area
 }
 
 #[cfg(test)]
@@ -176,21 +176,25 @@ mod tests {
         let a = Plane::filled(10, 10, 0.5);
         let b = Plane::filled(10, 10, 0.6);
         // MSE = 0.01 → 20 dB.
-        assert!((psnr(&[a.clone()], &[b]) - 20.0).abs() < 1e-4);
-        assert_eq!(psnr(&[a.clone()], &[a]), f64::INFINITY);
+        assert!((psnr(std::slice::from_ref(&a), &[b]) - 20.0).abs() < 1e-4);
+        let a = [a];
+        assert_eq!(psnr(&a, &a), f64::INFINITY);
     }
 
     #[test]
     fn ssim_is_one_for_equal_images_and_falls_with_noise() {
         let a = Plane::from_fn(32, 32, |x, y| ((x * 7 + y * 3) % 11) as f32 / 10.0);
-        assert!((ssim(&[a.clone()], &[a.clone()]) - 1.0).abs() < 1e-9);
+        assert!((ssim(std::slice::from_ref(&a), std::slice::from_ref(&a)) - 1.0).abs() < 1e-9);
         let noisy = Plane::from_fn(32, 32, |x, y| {
             (a.get(x, y) + if (x + y) % 2 == 0 { 0.1 } else { -0.1 }).clamp(0.0, 1.0)
         });
         let more = Plane::from_fn(32, 32, |x, y| {
             (a.get(x, y) + if (x + y) % 2 == 0 { 0.3 } else { -0.3 }).clamp(0.0, 1.0)
         });
-        let (s1, s2) = (ssim(&[noisy], &[a.clone()]), ssim(&[more], &[a]));
+        let (s1, s2) = (
+            ssim(&[noisy], std::slice::from_ref(&a)),
+            ssim(&[more], &[a]),
+        );
         assert!(s1 < 1.0 && s2 < s1, "{s1} {s2}");
     }
 
@@ -229,8 +233,10 @@ mod tests {
         assert!((pr_auc(&[pt(0.0, 1.0), pt(1.0, 1.0)]) - 1.0).abs() < 1e-12);
         // Straight line from (0, 1) to (1, 0.5): area 0.75, order of points irrelevant.
         assert!((pr_auc(&[pt(1.0, 0.5), pt(0.0, 1.0)]) - 0.75).abs() < 1e-12);
-        // Points (0.2, 0.9), (0.6, 0.7): 0.2·0.9 + 0.4·0.8 + 0.4·0.7 = 0.78.
-        assert!((pr_auc(&[pt(0.6, 0.7), pt(0.2, 0.9)]) - 0.78).abs() < 1e-12);
+        // Points (0.2, 0.9), (0.6, 0.7): 0.2·0.9 + 0.4·0.8 = 0.5, nothing past recall 0.6.
+        assert!((pr_auc(&[pt(0.6, 0.7), pt(0.2, 0.9)]) - 0.5).abs() < 1e-12);
+        // Detecting nothing: one point at recall 0.
+        assert_eq!(pr_auc(&[pt(0.0, 1.0)]), 0.0);
         assert_eq!(pr_auc(&[]), 0.0);
     }
 }

@@ -1,0 +1,308 @@
+//! The precision–recall figure of blur detection (paper Figure 13): every method's mean curve
+//! in one PNG with axes, ticks and a legend, drawn directly into planes (no plotting crate).
+
+use std::path::Path;
+
+use super::evaluation::DetectReport;
+use super::metrics::PrPoint;
+use crate::error::Result;
+use crate::plane::Plane;
+
+const WIDTH: usize = 640;
+const HEIGHT: usize = 480;
+/// Plot area in pixels: left, right, top, bottom.
+const AREA: (usize, usize, usize, usize) = (70, 610, 40, 410);
+/// Text is the 3×5 font magnified by this.
+const TEXT_SCALE: usize = 2;
+
+/// Distinct line colours (the "tab10" palette), cycled when there are more methods.
+const PALETTE: [[f32; 3]; 8] = [
+    [0.122, 0.467, 0.706],
+    [1.000, 0.498, 0.055],
+    [0.173, 0.627, 0.173],
+    [0.839, 0.153, 0.157],
+    [0.580, 0.404, 0.741],
+    [0.549, 0.337, 0.294],
+    [0.890, 0.467, 0.761],
+    [0.498, 0.498, 0.498],
+];
+
+/// Colour of the `i`-th curve.
+pub fn curve_colour(i: usize) -> [f32; 3] {
+    PALETTE[i % PALETTE.len()]
+}
+
+/// Draw the curves (name, points in β order) on one set of axes: recall → x, precision → y.
+pub fn render_pr_plot(curves: &[(&str, &[PrPoint])]) -> [Plane; 3] {
+    let mut canvas = Canvas::new(WIDTH, HEIGHT);
+    let (l, r, t, b) = AREA;
+    let to_px = |recall: f64, precision: f64| {
+        (
+            l as f64 + recall.clamp(0.0, 1.0) * (r - l) as f64,
+            b as f64 - precision.clamp(0.0, 1.0) * (b - t) as f64,
+        )
+    };
+    let grey = [0.85; 3];
+    let black = [0.0; 3];
+    for i in 0..=5 {
+        let v = i as f64 / 5.0;
+        let (x, _) = to_px(v, 0.0);
+        let (_, y) = to_px(0.0, v);
+        canvas.line((x, t as f64), (x, b as f64), 1.0, grey);
+        canvas.line((l as f64, y), (r as f64, y), 1.0, grey);
+        let label = format!("{v:.1}");
+        let lw = text_width(&label);
+        canvas.text(&label, x as usize - lw / 2, b + 8, black);
+        canvas.text(&label, l - 10 - lw, y as usize - 5, black);
+    }
+    let title = "RECALL";
+    canvas.text(title, (l + r) / 2 - text_width(title) / 2, b + 30, black);
+    canvas.text("PRECISION", l - 40, t - 25, black);
+
+    for (i, (_, points)) in curves.iter().enumerate() {
+        let colour = curve_colour(i);
+        let px: Vec<(f64, f64)> = points
+            .iter()
+            .map(|p| to_px(p.recall, p.precision))
+            .collect();
+        for w in px.windows(2) {
+            canvas.line(w[0], w[1], 2.5, colour);
+        }
+        if let [only] = px.as_slice() {
+            canvas.line(*only, *only, 5.0, colour);
+        }
+    }
+
+    // Axes over the curves, so a curve along an edge does not hide them.
+    canvas.line((l as f64, t as f64), (l as f64, b as f64), 2.0, black);
+    canvas.line((l as f64, b as f64), (r as f64, b as f64), 2.0, black);
+
+    // Legend in the lower left of the plot area, where PR curves rarely go.
+    let row_h = 7 * TEXT_SCALE;
+    let legend_w = 40
+        + curves
+            .iter()
+            .map(|(n, _)| text_width(&n.to_uppercase()))
+            .max()
+            .unwrap_or(0);
+    let legend_h = 8 + row_h * curves.len();
+    let (lx, ly) = (l + 12, b - 12 - legend_h);
+    canvas.fill_rect(lx, ly, legend_w, legend_h, [1.0; 3]);
+    canvas.rect_outline(lx, ly, legend_w, legend_h, black);
+    for (i, (name, _)) in curves.iter().enumerate() {
+        let y = ly + 5 + i * row_h;
+        canvas.fill_rect(lx + 6, y + 3, 22, 4, curve_colour(i));
+        canvas.text(&name.to_uppercase(), lx + 34, y, black);
+    }
+    canvas.planes
+}
+
+/// Write the PR curves of every method of `report` as an 8-bit RGB PNG, the legend naming each
+/// method with its area under the curve.
+pub fn write_pr_plot(path: &Path, report: &DetectReport) -> Result<()> {
+    let names: Vec<String> = report
+        .methods
+        .iter()
+        .map(|m| format!("{}  AUC {:.3}", m.method, m.auc))
+        .collect();
+    let curves: Vec<(&str, &[PrPoint])> = report
+        .methods
+        .iter()
+        .zip(&names)
+        .map(|(m, n)| (n.as_str(), m.curve.as_slice()))
+        .collect();
+    crate::imageio::write_color_png(path, &render_pr_plot(&curves), 8)
+}
+
+struct Canvas {
+    planes: [Plane; 3],
+}
+
+impl Canvas {
+    fn new(w: usize, h: usize) -> Canvas {
+        Canvas {
+            planes: std::array::from_fn(|_| Plane::filled(w, h, 1.0)),
+        }
+    }
+
+    fn put(&mut self, x: isize, y: isize, c: [f32; 3]) {
+        let (w, h) = (
+            self.planes[0].width as isize,
+            self.planes[0].height as isize,
+        );
+        if (0..w).contains(&x) && (0..h).contains(&y) {
+            for (p, v) in self.planes.iter_mut().zip(c) {
+                p.set(x as usize, y as usize, v);
+            }
+        }
+    }
+
+    fn fill_rect(&mut self, x: usize, y: usize, w: usize, h: usize, c: [f32; 3]) {
+        for yy in y..y + h {
+            for xx in x..x + w {
+                self.put(xx as isize, yy as isize, c);
+            }
+        }
+    }
+
+    fn rect_outline(&mut self, x: usize, y: usize, w: usize, h: usize, c: [f32; 3]) {
+        let (x0, y0, x1, y1) = (x as f64, y as f64, (x + w) as f64, (y + h) as f64);
+        self.line((x0, y0), (x1, y0), 1.0, c);
+        self.line((x0, y1), (x1, y1), 1.0, c);
+        self.line((x0, y0), (x0, y1), 1.0, c);
+        self.line((x1, y0), (x1, y1), 1.0, c);
+    }
+
+    /// A segment of the given thickness, stamped as squares every half pixel.
+    fn line(&mut self, a: (f64, f64), b: (f64, f64), thickness: f64, c: [f32; 3]) {
+        let len = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
+        let steps = (len * 2.0).ceil().max(1.0) as usize;
+        let half = (thickness / 2.0).max(0.5);
+        for s in 0..=steps {
+            let t = s as f64 / steps as f64;
+            let (x, y) = (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1));
+            let (x0, x1) = (
+                (x - half + 0.5).floor() as isize,
+                (x + half - 0.5).ceil() as isize,
+            );
+            let (y0, y1) = (
+                (y - half + 0.5).floor() as isize,
+                (y + half - 0.5).ceil() as isize,
+            );
+            for yy in y0..=y1 {
+                for xx in x0..=x1 {
+                    self.put(xx, yy, c);
+                }
+            }
+        }
+    }
+
+    fn text(&mut self, s: &str, x0: usize, y0: usize, c: [f32; 3]) {
+        for (i, ch) in s.chars().enumerate() {
+            let x = x0 + i * 4 * TEXT_SCALE;
+            for (row, bits) in glyph(ch).iter().enumerate() {
+                for col in 0..3 {
+                    if bits & (4 >> col) != 0 {
+                        self.fill_rect(
+                            x + col * TEXT_SCALE,
+                            y0 + row * TEXT_SCALE,
+                            TEXT_SCALE,
+                            TEXT_SCALE,
+                            c,
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn text_width(s: &str) -> usize {
+    (s.chars().count() * 4).saturating_sub(1) * TEXT_SCALE
+}
+
+/// 3×5 bitmap font (the idea of src/preview.rs, with letters): one row per u8, 3 low bits.
+/// Lower-case letters are drawn as capitals; unknown characters are blank.
+fn glyph(c: char) -> [u8; 5] {
+    match c.to_ascii_uppercase() {
+        '0' => [7, 5, 5, 5, 7],
+        '1' => [2, 6, 2, 2, 7],
+        '2' => [7, 1, 7, 4, 7],
+        '3' => [7, 1, 7, 1, 7],
+        '4' => [5, 5, 7, 1, 1],
+        '5' => [7, 4, 7, 1, 7],
+        '6' => [7, 4, 7, 5, 7],
+        '7' => [7, 1, 1, 1, 1],
+        '8' => [7, 5, 7, 5, 7],
+        '9' => [7, 5, 7, 1, 7],
+        'A' => [2, 5, 7, 5, 5],
+        'B' => [6, 5, 6, 5, 6],
+        'C' => [3, 4, 4, 4, 3],
+        'D' => [6, 5, 5, 5, 6],
+        'E' => [7, 4, 6, 4, 7],
+        'F' => [7, 4, 6, 4, 4],
+        'G' => [3, 4, 5, 5, 3],
+        'H' => [5, 5, 7, 5, 5],
+        'I' => [7, 2, 2, 2, 7],
+        'J' => [1, 1, 1, 5, 2],
+        'K' => [5, 5, 6, 5, 5],
+        'L' => [4, 4, 4, 4, 7],
+        'M' => [5, 7, 7, 5, 5],
+        'N' => [6, 5, 5, 5, 5],
+        'O' => [2, 5, 5, 5, 2],
+        'P' => [6, 5, 6, 4, 4],
+        'Q' => [2, 5, 5, 6, 3],
+        'R' => [6, 5, 6, 5, 5],
+        'S' => [3, 4, 2, 1, 6],
+        'T' => [7, 2, 2, 2, 2],
+        'U' => [5, 5, 5, 5, 7],
+        'V' => [5, 5, 5, 5, 2],
+        'W' => [5, 5, 7, 7, 5],
+        'X' => [5, 5, 2, 5, 5],
+        'Y' => [5, 5, 2, 2, 2],
+        'Z' => [7, 1, 2, 4, 7],
+        '.' => [0, 0, 0, 0, 2],
+        '-' => [0, 0, 7, 0, 0],
+        '+' => [0, 2, 7, 2, 0],
+        '_' => [0, 0, 0, 0, 7],
+        '&' => [2, 5, 2, 5, 3],
+        '/' => [1, 1, 2, 4, 4],
+        '(' => [1, 2, 2, 2, 1],
+        ')' => [4, 2, 2, 2, 4],
+        ':' => [0, 2, 0, 2, 0],
+        '=' => [0, 7, 0, 7, 0],
+        _ => [0; 5],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn count(planes: &[Plane; 3], c: [f32; 3]) -> usize {
+        (0..planes[0].len())
+            .filter(|&i| (0..3).all(|k| (planes[k].data[i] - c[k]).abs() < 1e-6))
+            .count()
+    }
+
+    #[test]
+    fn curves_legend_and_axes_are_drawn() {
+        let line: Vec<PrPoint> = (0..=10)
+            .map(|i| PrPoint {
+                beta: i as f64 / 10.0,
+                precision: 1.0 - 0.05 * i as f64,
+                recall: 1.0 - i as f64 / 10.0,
+                accuracy: 0.0,
+            })
+            .collect();
+        let lower: Vec<PrPoint> = line
+            .iter()
+            .map(|p| PrPoint {
+                precision: p.precision - 0.3,
+                ..*p
+            })
+            .collect();
+        let img = render_pr_plot(&[("ml", &line), ("full", &lower)]);
+        assert_eq!((img[0].width, img[0].height), (WIDTH, HEIGHT));
+        // Both curves are visible (well beyond the legend swatches' 88 pixels each).
+        assert!(count(&img, curve_colour(0)) > 500);
+        assert!(count(&img, curve_colour(1)) > 500);
+        // A point of the first curve lands where the axes say: recall 0.5, precision 0.75.
+        let (l, r, t, b) = AREA;
+        let x = l + (r - l) / 2;
+        let y = b - (3 * (b - t)) / 4;
+        let c = curve_colour(0);
+        assert!((0..3).all(|k| (img[k].get(x, y) - c[k]).abs() < 1e-6));
+        // The axes are black along their length.
+        assert!((t..b).all(|yy| img[0].get(l, yy) == 0.0));
+    }
+
+    #[test]
+    fn every_character_of_method_names_has_a_glyph() {
+        for m in crate::pipeline::Method::ALL {
+            for ch in m.name().chars() {
+                assert_ne!(glyph(ch), [0; 5], "{ch} of {m}");
+            }
+        }
+    }
+}
