@@ -208,13 +208,11 @@ impl SpatialBlur {
                 for s in &kernel.spans {
                     let base = ((py as isize + p + s.dy) as usize) * pw
                         + (px as isize + p + s.dx0) as usize;
-                    let src = &padded[base..base + s.len];
-                    let wts = &kernel.weights[s.start..s.start + s.len];
-                    for (v, &k) in src.iter().zip(wts) {
-                        for c in 0..C {
-                            acc[c] += k * v[c];
-                        }
-                    }
+                    span_dot(
+                        &mut acc,
+                        &padded[base..base + s.len],
+                        &kernel.weights[s.start..s.start + s.len],
+                    );
                 }
                 out[py * w + px] = acc;
             }
@@ -239,13 +237,11 @@ impl SpatialBlur {
                 for s in &kernel.spans {
                     let base = ((py as isize + p + s.dy) as usize) * pw
                         + (px as isize + p + s.dx0) as usize;
-                    let dst = &mut padded[base..base + s.len];
-                    let wts = &kernel.weights[s.start..s.start + s.len];
-                    for (d, &k) in dst.iter_mut().zip(wts) {
-                        for c in 0..C {
-                            d[c] += k * v[c];
-                        }
-                    }
+                    span_axpy(
+                        &mut padded[base..base + s.len],
+                        &kernel.weights[s.start..s.start + s.len],
+                        &v,
+                    );
                 }
             }
         }
@@ -290,6 +286,62 @@ impl SpatialBlur {
             }
         }
         out
+    }
+}
+
+/// `acc += Σ_j wts[j] · src[j]` over one kernel span. Four-lane pixels (RGB + spare) use one
+/// SSE register per pixel: the compiler's own vectorisation of this loop shuffles across taps
+/// and ran at about a third of the speed.
+#[inline(always)]
+fn span_dot<const C: usize>(acc: &mut [f32; C], src: &[[f32; C]], wts: &[f32]) {
+    assert_eq!(src.len(), wts.len());
+    #[cfg(target_arch = "x86_64")]
+    if C == 4 {
+        use std::arch::x86_64::*;
+        // SAFETY: C == 4, so `[f32; C]` is four contiguous f32; every read is inside `src`
+        // (j < wts.len() == src.len()) or `acc`. SSE is part of the x86_64 baseline.
+        unsafe {
+            let s = src.as_ptr() as *const f32;
+            let mut a = _mm_loadu_ps(acc.as_ptr());
+            for (j, &k) in wts.iter().enumerate() {
+                a = _mm_add_ps(a, _mm_mul_ps(_mm_set1_ps(k), _mm_loadu_ps(s.add(4 * j))));
+            }
+            _mm_storeu_ps(acc.as_mut_ptr(), a);
+        }
+        return;
+    }
+    for (v, &k) in src.iter().zip(wts) {
+        for c in 0..C {
+            acc[c] += k * v[c];
+        }
+    }
+}
+
+/// `dst[j] += wts[j] · v` over one kernel span (the scatter's counterpart of [`span_dot`]).
+#[inline(always)]
+fn span_axpy<const C: usize>(dst: &mut [[f32; C]], wts: &[f32], v: &[f32; C]) {
+    assert_eq!(dst.len(), wts.len());
+    #[cfg(target_arch = "x86_64")]
+    if C == 4 {
+        use std::arch::x86_64::*;
+        // SAFETY: as in `span_dot`; every write is inside `dst` (j < wts.len() == dst.len()).
+        unsafe {
+            let d = dst.as_mut_ptr() as *mut f32;
+            let val = _mm_loadu_ps(v.as_ptr());
+            for (j, &k) in wts.iter().enumerate() {
+                let p = d.add(4 * j);
+                _mm_storeu_ps(
+                    p,
+                    _mm_add_ps(_mm_loadu_ps(p), _mm_mul_ps(_mm_set1_ps(k), val)),
+                );
+            }
+        }
+        return;
+    }
+    for (d, &k) in dst.iter_mut().zip(wts) {
+        for c in 0..C {
+            d[c] += k * v[c];
+        }
     }
 }
 

@@ -41,7 +41,7 @@ impl Default for DeblurConfig {
             weight_floor: 0.01,
             irls_passes: 4,
             cg_max_iterations: 200,
-            cg_tolerance: 1e-3,
+            cg_tolerance: 3e-4,
         }
     }
 }
