@@ -10,6 +10,8 @@
 //! Both operators work on `[f32; C]` pixels so the colour channels of an image share one pass
 //! over the kernels (B is the same for every channel).
 
+use rayon::prelude::*;
+
 use crate::error::{DmeError, Result};
 use crate::plane::{mirror_index, Plane};
 use crate::psf;
@@ -201,8 +203,10 @@ impl SpatialBlur {
             padded.extend(xs.iter().map(|&sx| x[sy * w + sx]));
         }
         let p = self.pad as isize;
-        for py in 0..self.height {
-            for px in 0..w {
+        let padded = &padded[..];
+        // Rows are independent: in parallel, with the same bytes for any thread count.
+        out.par_chunks_mut(w).enumerate().for_each(|(py, row)| {
+            for (px, o) in row.iter_mut().enumerate() {
                 let kernel = &self.kernels[self.kernel_of[py * w + px] as usize];
                 let mut acc = [0.0f32; C];
                 for s in &kernel.spans {
@@ -214,9 +218,9 @@ impl SpatialBlur {
                         &kernel.weights[s.start..s.start + s.len],
                     );
                 }
-                out[py * w + px] = acc;
+                *o = acc;
             }
-        }
+        });
     }
 
     /// `out = Bᵀ y`, the exact adjoint of [`Self::gather`].
@@ -229,21 +233,21 @@ impl SpatialBlur {
         let (w, pw) = (self.width, self.padded_width());
         padded.clear();
         padded.resize(pw * (self.height + 2 * self.pad), [0.0; C]);
-        let p = self.pad as isize;
-        for py in 0..self.height {
-            for px in 0..w {
-                let kernel = &self.kernels[self.kernel_of[py * w + px] as usize];
-                let v = y[py * w + px];
-                for s in &kernel.spans {
-                    let base = ((py as isize + p + s.dy) as usize) * pw
-                        + (px as isize + p + s.dx0) as usize;
-                    span_axpy(
-                        &mut padded[base..base + s.len],
-                        &kernel.weights[s.start..s.start + s.len],
-                        &v,
-                    );
-                }
-            }
+        // Bands of `band` source rows write padded rows [b·band, b·band + band + 2·pad): bands
+        // two apart never overlap, so even bands run in parallel, then odd ones. Every cell
+        // sums its contributions in a fixed order: the same bytes for any thread count.
+        let band = (2 * self.pad).max(16);
+        let chunk = 2 * band * pw;
+        for phase in 0..2 {
+            let start = (phase * band * pw).min(padded.len());
+            padded[start..]
+                .par_chunks_mut(chunk)
+                .enumerate()
+                .for_each(|(j, dst)| {
+                    let first = (2 * j + phase) * band;
+                    let rows = first..(first + band).min(self.height);
+                    self.scatter_rows(y, rows, dst, first);
+                });
         }
         // Fold the padding back onto the pixels it mirrors (the adjoint of mirror padding).
         out.fill([0.0; C]);
@@ -254,6 +258,33 @@ impl SpatialBlur {
                 let o = &mut out[sy * w + sx];
                 for c in 0..C {
                     o[c] += v[c];
+                }
+            }
+        }
+    }
+
+    /// Scatter the source rows `rows` into `dst`, the padded buffer from padded row `row0` on.
+    fn scatter_rows<const C: usize>(
+        &self,
+        y: &[[f32; C]],
+        rows: std::ops::Range<usize>,
+        dst: &mut [[f32; C]],
+        row0: usize,
+    ) {
+        let (w, pw) = (self.width, self.padded_width());
+        let p = self.pad as isize;
+        for py in rows {
+            for px in 0..w {
+                let kernel = &self.kernels[self.kernel_of[py * w + px] as usize];
+                let v = y[py * w + px];
+                for s in &kernel.spans {
+                    let base = ((py as isize + p + s.dy) as usize - row0) * pw
+                        + (px as isize + p + s.dx0) as usize;
+                    span_axpy(
+                        &mut dst[base..base + s.len],
+                        &kernel.weights[s.start..s.start + s.len],
+                        &v,
+                    );
                 }
             }
         }
@@ -414,6 +445,19 @@ mod tests {
         let x = random_plane(9, 8, 0.0, 1.0, &mut rng);
         let id = SpatialBlur::new(&Plane::filled(9, 8, 0.5)).unwrap();
         assert_eq!(id.blur(&x), x);
+    }
+
+    #[test]
+    fn same_blur_as_the_synthetic_dataset() {
+        use crate::dataset::synthetic::blur::{gather_blur, DiskBank};
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let map = random_plane(31, 26, 0.5, 6.0, &mut rng);
+        let x = random_plane(31, 26, 0.0, 1.0, &mut rng);
+        let ours = SpatialBlur::new(&map).unwrap().blur(&x);
+        let theirs = gather_blur(&x, &map, DiskBank::standard());
+        for (a, b) in ours.data.iter().zip(&theirs.data) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
     }
 
     #[test]
