@@ -350,3 +350,61 @@ fn write_example_plot() {
     };
     dme::apps::write_pr_plot(Path::new(&path), &report).unwrap();
 }
+
+/// Deblurring and detection tables of the `ml` map and the true map on the dataset in
+/// $DME_APPS_DATASET (test split), e.g. one made by `dme synth --out DIR --train 0 --test 6`
+/// (a measuring aid: prints the tables, checks nothing).
+#[test]
+#[ignore]
+fn print_dataset_tables() {
+    use dme::apps::evaluation::*;
+    use dme::dataset::{Dataset, Entry};
+    use dme::{EstimateOptions, Method, Timings};
+    let Some(dir) = std::env::var_os("DME_APPS_DATASET") else {
+        return;
+    };
+    let ds = Dataset::open(Path::new(&dir)).unwrap();
+    let cache = std::cell::RefCell::new(std::collections::HashMap::new());
+    let maps = |e: &Entry, m: Method| -> dme::Result<Plane> {
+        if let Some(p) = cache.borrow().get(&(e.id.clone(), m)) {
+            return Ok(Plane::clone(p));
+        }
+        let img = dme::imageio::load_luminance(&ds.image_path(e))?;
+        let map = dme::estimate(
+            &img,
+            m,
+            &EstimateOptions::default(),
+            None,
+            &mut Timings::default(),
+        )?;
+        cache.borrow_mut().insert((e.id.clone(), m), map.clone());
+        Ok(map)
+    };
+    let split = Some("test".to_string());
+    let deblur = deblur_evaluation(
+        &ds,
+        &maps,
+        &[Method::Ml],
+        &DeblurEvalOptions {
+            split: split.clone(),
+            include_true_map: true,
+            ..DeblurEvalOptions::default()
+        },
+    )
+    .unwrap();
+    eprintln!("{}", deblur.table());
+    let detect = detect_evaluation(
+        &ds,
+        &maps,
+        &[Method::Ml, Method::Ml1],
+        &DetectEvalOptions {
+            split,
+            ..DetectEvalOptions::default()
+        },
+    )
+    .unwrap();
+    eprintln!("{}", detect.table());
+    if let Some(p) = std::env::var_os("DME_APPS_PLOT") {
+        dme::apps::write_pr_plot(Path::new(&p), &detect).unwrap();
+    }
+}
