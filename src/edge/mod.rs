@@ -1,21 +1,304 @@
-//! Edge-based defocus estimators (SPEC §4): Zhuo & Sim, variance ratio, structure-guided, and
-//! the shared matting-Laplacian propagation. (Stub: filled in by the edge-estimators work.)
+//! Edge-based defocus estimators (SPEC §4, paper §2.1 and §3.3), the RTF's linear basis:
+//! Zhuo & Sim ([`zhuo_sim`]), variance ratio ([`variance_ratio`], a reconstruction) and
+//! structure-guided ([`structure_guided`], a stand-in), all measuring a Gaussian blur σ at
+//! Canny edges and spreading it with the shared matting propagation ([`propagation`]).
+//! Every output is a full map in disk radius r (σ → r by [`crate::psf::sigma_to_radius`]),
+//! finite everywhere and within [0.5, 6].
+//!
+//! * **Structure-guided** is a STAND-IN for the paper's [32] (the authors' earlier method,
+//!   whose full text is not available; only its abstract says it uses a structure–texture
+//!   decomposition): the Zhuo–Sim sparse estimates, propagated with the matting Laplacian of
+//!   the TV-L1 structure component of the input ([`tvl1`]) instead of the input itself, so
+//!   texture does not leak into the map.
+//! * Where an image has no edge estimate at all (a constant image), the map is the constant
+//!   `no_edge_radius`.
+
+pub mod canny;
+pub mod filters;
+pub mod multigrid;
+pub mod propagation;
+pub mod tvl1;
+pub mod variance_ratio;
+pub mod zhuo_sim;
 
 use serde::{Deserialize, Serialize};
 
+use self::filters::Gradient;
+use self::propagation::{MattingSystem, PropagationSettings, SparseMap};
 use crate::plane::Plane;
+use crate::psf::{radius_to_sigma, sigma_to_radius};
 
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct EdgeConfig {}
-
-pub fn zhuo_sim(image: &Plane, _cfg: &EdgeConfig) -> Plane {
-    Plane::filled(image.width, image.height, 0.5)
+/// Every tunable of the edge-based estimators (SPEC §4 defaults).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct EdgeConfig {
+    /// Zhuo–Sim: scale σ1 of the finer Gaussian-derivative gradient.
+    pub gradient_sigma_small: f64,
+    /// Zhuo–Sim: scale σ2 of the coarser gradient (σ2 > σ1).
+    pub gradient_sigma_large: f64,
+    /// Canny: Gaussian scale of the gradient the edges are found on.
+    pub canny_sigma: f64,
+    /// Canny: high threshold as a fraction of the largest gradient magnitude.
+    pub canny_high_threshold: f64,
+    /// Canny: hysteresis low threshold as a fraction of the high one.
+    pub canny_low_ratio: f64,
+    /// Zhuo–Sim: gradient ratios R ≤ this are rejected (too flat to measure).
+    pub ratio_min: f64,
+    /// Largest edge σ any estimator reports (clip).
+    pub sigma_max: f64,
+    /// Zhuo–Sim: spatial sd of the sparse joint bilateral filter (pixels).
+    pub bilateral_spatial_sigma: f64,
+    /// Zhuo–Sim: range sd of the sparse joint bilateral filter, on the [0, 1] guide
+    /// (SPEC: 0.1 · 3.3).
+    pub bilateral_range_sigma: f64,
+    /// Variance ratio: scale σ_d of its Gaussian-derivative filters.
+    pub variance_derivative_sigma: f64,
+    /// Variance ratio: sd σ_w of the Gaussian window laid along the gradient direction.
+    pub variance_window_sigma: f64,
+    /// Variance ratio: undo the finite window's bias exactly (see [`variance_ratio`]);
+    /// false gives SPEC's plain ratio.
+    pub variance_window_correction: bool,
+    /// Structure-guided: weight λ of the TV-L1 fidelity term (SPEC: 0.4–1).
+    pub tv_lambda: f64,
+    /// Structure-guided: Chambolle–Pock iterations.
+    pub tv_iterations: usize,
+    /// Matting Laplacian regulariser ε (on [0, 1] guides).
+    pub matting_epsilon: f64,
+    /// Weight λ of the sparse estimates in (L + λD) d = λ D ŝ.
+    pub matting_lambda: f64,
+    /// Propagation solve: stop at ‖b − A d‖ ≤ tolerance · ‖b‖.
+    pub solver_tolerance: f64,
+    /// Propagation solve: iteration cap (reaching it is logged under DME_EDGE_DEBUG).
+    pub solver_max_iterations: usize,
+    /// Radius of the whole map when no edge estimate exists (e.g. a constant image): the
+    /// middle of [0.5, 6], the guess of least worst-case error.
+    pub no_edge_radius: f64,
 }
 
-pub fn variance_ratio(image: &Plane, _cfg: &EdgeConfig) -> Plane {
-    Plane::filled(image.width, image.height, 0.5)
+impl Default for EdgeConfig {
+    fn default() -> Self {
+        EdgeConfig {
+            gradient_sigma_small: 1.0,
+            gradient_sigma_large: 1.5,
+            canny_sigma: 1.0,
+            canny_high_threshold: 0.1,
+            canny_low_ratio: 0.4,
+            ratio_min: 1.01,
+            sigma_max: 3.3,
+            bilateral_spatial_sigma: 5.0,
+            bilateral_range_sigma: 0.1 * 3.3,
+            variance_derivative_sigma: 1.0,
+            variance_window_sigma: 2.5,
+            variance_window_correction: true,
+            tv_lambda: 0.7,
+            tv_iterations: 100,
+            matting_epsilon: 1e-7,
+            matting_lambda: 1e-3,
+            solver_tolerance: 1e-6,
+            solver_max_iterations: 500,
+            no_edge_radius: 3.25,
+        }
+    }
 }
 
-pub fn structure_guided(image: &Plane, _cfg: &EdgeConfig) -> Plane {
-    Plane::filled(image.width, image.height, 0.5)
+impl EdgeConfig {
+    fn propagation(&self) -> PropagationSettings {
+        PropagationSettings {
+            epsilon: self.matting_epsilon,
+            lambda: self.matting_lambda,
+            tolerance: self.solver_tolerance,
+            max_iterations: self.solver_max_iterations,
+        }
+    }
+
+    fn no_edge_sigma(&self) -> f32 {
+        radius_to_sigma(self.no_edge_radius) as f32
+    }
+}
+
+/// Gradients and edges every estimator starts from, computed once per image.
+struct EdgeAnalysis {
+    canny_gradient: Gradient,
+    /// At σ1, when it differs from the Canny scale.
+    small_gradient: Option<Gradient>,
+    /// At σ_d, when it differs from the Canny scale.
+    variance_gradient: Option<Gradient>,
+    edges: Vec<bool>,
+}
+
+impl EdgeAnalysis {
+    fn new(image: &Plane, cfg: &EdgeConfig) -> Self {
+        let canny_gradient = Gradient::new(image, cfg.canny_sigma);
+        let other = |s: f64| (s != cfg.canny_sigma).then(|| Gradient::new(image, s));
+        let edges = canny::canny(
+            &canny_gradient,
+            cfg.canny_high_threshold,
+            cfg.canny_low_ratio,
+        );
+        EdgeAnalysis {
+            small_gradient: other(cfg.gradient_sigma_small),
+            variance_gradient: other(cfg.variance_derivative_sigma),
+            canny_gradient,
+            edges,
+        }
+    }
+
+    /// Zhuo–Sim sparse σ after the joint bilateral filter (guide: the input).
+    fn zhuo_sim_sparse(&self, image: &Plane, cfg: &EdgeConfig) -> SparseMap {
+        let g1 = self.small_gradient.as_ref().unwrap_or(&self.canny_gradient);
+        let raw = zhuo_sim::sparse_sigma(image, g1, &self.edges, cfg);
+        zhuo_sim::sparse_bilateral(
+            &raw,
+            image,
+            cfg.bilateral_spatial_sigma,
+            cfg.bilateral_range_sigma,
+        )
+    }
+
+    fn variance_sparse(&self, image: &Plane, cfg: &EdgeConfig) -> SparseMap {
+        let g = self
+            .variance_gradient
+            .as_ref()
+            .unwrap_or(&self.canny_gradient);
+        variance_ratio::sparse_sigma(image, g, &self.edges, cfg)
+    }
+}
+
+/// σ map → disk-radius map (SPEC §1 table, clamped to [0.5, 6]).
+pub fn sigma_map_to_radius(sigma: &Plane) -> Plane {
+    sigma.map(|s| sigma_to_radius(s as f64) as f32)
+}
+
+fn propagate(system: &MattingSystem, sparse: &SparseMap, cfg: &EdgeConfig) -> Plane {
+    let (sigma, _stats) = system.propagate(sparse, &cfg.propagation(), cfg.no_edge_sigma());
+    sigma_map_to_radius(&sigma)
+}
+
+/// The structure-guided map from the Zhuo–Sim sparse estimates.
+fn structure_from_sparse(image: &Plane, sparse: &SparseMap, cfg: &EdgeConfig) -> Plane {
+    let structure = tvl1::structure_component(image, cfg.tv_lambda, cfg.tv_iterations);
+    let system = MattingSystem::new(&structure, cfg.matting_epsilon);
+    propagate(&system, sparse, cfg)
+}
+
+/// Zhuo & Sim 2011: disk-radius map of `image` (luminance in [0, 1]).
+pub fn zhuo_sim(image: &Plane, cfg: &EdgeConfig) -> Plane {
+    let analysis = EdgeAnalysis::new(image, cfg);
+    let sparse = analysis.zhuo_sim_sparse(image, cfg);
+    propagate(
+        &MattingSystem::new(image, cfg.matting_epsilon),
+        &sparse,
+        cfg,
+    )
+}
+
+/// Variance-ratio estimator (a reconstruction of the paper's [20]): disk-radius map.
+pub fn variance_ratio(image: &Plane, cfg: &EdgeConfig) -> Plane {
+    let analysis = EdgeAnalysis::new(image, cfg);
+    let sparse = analysis.variance_sparse(image, cfg);
+    propagate(
+        &MattingSystem::new(image, cfg.matting_epsilon),
+        &sparse,
+        cfg,
+    )
+}
+
+/// Structure-guided estimator (a stand-in for the paper's [32]): disk-radius map.
+pub fn structure_guided(image: &Plane, cfg: &EdgeConfig) -> Plane {
+    let analysis = EdgeAnalysis::new(image, cfg);
+    let sparse = analysis.zhuo_sim_sparse(image, cfg);
+    structure_from_sparse(image, &sparse, cfg)
+}
+
+/// All three maps, `[Zhuo–Sim, variance ratio, structure-guided]`, sharing the gradients,
+/// the edges, the Zhuo–Sim sparse estimates and the input's matting Laplacian; the
+/// structure branch runs beside the other two.
+pub fn all_bases(image: &Plane, cfg: &EdgeConfig) -> [Plane; 3] {
+    let analysis = EdgeAnalysis::new(image, cfg);
+    let zs_sparse = analysis.zhuo_sim_sparse(image, cfg);
+    let ((zs, vr), structure) = rayon::join(
+        || {
+            let system = MattingSystem::new(image, cfg.matting_epsilon);
+            let zs = propagate(&system, &zs_sparse, cfg);
+            let vr = propagate(&system, &analysis.variance_sparse(image, cfg), cfg);
+            (zs, vr)
+        },
+        || structure_from_sparse(image, &zs_sparse, cfg),
+    );
+    [zs, vr, structure]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn check_map(map: &Plane, w: usize, h: usize, what: &str) {
+        assert_eq!((map.width, map.height), (w, h), "{what}");
+        for &v in &map.data {
+            assert!(
+                v.is_finite() && (0.5..=6.0).contains(&v),
+                "{what}: value {v}"
+            );
+        }
+    }
+
+    #[test]
+    fn outputs_are_finite_and_in_range_on_constant_random_and_tiny_images() {
+        let cfg = EdgeConfig::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for &(w, h) in &[(1, 1), (2, 5), (3, 3), (17, 9), (40, 33)] {
+            let constant = Plane::filled(w, h, 0.6);
+            let random = Plane::from_fn(w, h, |_, _| rng.random::<f32>());
+            for (name, img) in [("constant", &constant), ("random", &random)] {
+                let bases = all_bases(img, &cfg);
+                for (b, label) in bases.iter().zip(["zhuo-sim", "variance", "structure"]) {
+                    check_map(b, w, h, &format!("{label} {name} {w}x{h}"));
+                }
+                if name == "constant" {
+                    for b in &bases {
+                        assert!(b
+                            .data
+                            .iter()
+                            .all(|&v| (v as f64 - cfg.no_edge_radius).abs() < 1e-3));
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_shared_path_gives_the_same_maps_as_the_single_estimators() {
+        let cfg = EdgeConfig::default();
+        let img = Plane::from_fn(37, 29, |x, y| {
+            let d = ((x as f32 - 18.0).powi(2) + (y as f32 - 14.0).powi(2)).sqrt();
+            0.5 + 0.4 * (1.0 / (1.0 + (-(d - 8.0)).exp()) - 0.5) + 0.05 * (x as f32 * 0.9).sin()
+        });
+        let [zs, vr, st] = all_bases(&img, &cfg);
+        assert_eq!(zs, zhuo_sim(&img, &cfg));
+        assert_eq!(vr, variance_ratio(&img, &cfg));
+        assert_eq!(st, structure_guided(&img, &cfg));
+    }
+
+    #[test]
+    fn sigma_to_radius_conversion_uses_the_spec_table() {
+        let sigma = Plane::from_vec(5, 1, vec![0.0, 0.3, 1.125, 2.0, 9.0]);
+        let r = sigma_map_to_radius(&sigma);
+        // 2.0 lies between (1.925, 3.50) and (2.050, 3.75): 3.50 + 0.6·0.25.
+        let want = [0.5, 0.5, 2.0, 3.65, 6.0];
+        for (g, w) in r.data.iter().zip(want) {
+            assert!((g - w).abs() < 1e-5, "{g} vs {w}");
+        }
+    }
+
+    #[test]
+    fn config_round_trips_through_json_with_defaults_for_missing_fields() {
+        let cfg = EdgeConfig::default();
+        let text = serde_json::to_string(&cfg).unwrap();
+        let back: EdgeConfig = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, cfg);
+        let partial: EdgeConfig = serde_json::from_str(r#"{"tv_lambda": 0.5}"#).unwrap();
+        assert_eq!(partial.tv_lambda, 0.5);
+        assert_eq!(partial.sigma_max, 3.3);
+    }
 }
