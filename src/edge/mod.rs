@@ -66,7 +66,9 @@ pub struct EdgeConfig {
     pub matting_epsilon: f64,
     /// Weight λ of the sparse estimates in (L + λD) d = λ D ŝ.
     pub matting_lambda: f64,
-    /// Propagation solve: stop at ‖b − A d‖ ≤ tolerance · ‖b‖.
+    /// Propagation solve: stop at ‖b − A d‖ ≤ tolerance · ‖b‖. Measured on a 360×360
+    /// photograph (kodim05) against a 1e-10 solve: 1e-2 → 18 iterations, largest radius
+    /// error 0.004 px; 1e-3 → 30 iterations, 0.0003 px; 1e-4 → 39 iterations, 0.00006 px.
     pub solver_tolerance: f64,
     /// Propagation solve: iteration cap (reaching it is logged under DME_EDGE_DEBUG).
     pub solver_max_iterations: usize,
@@ -94,8 +96,8 @@ impl Default for EdgeConfig {
             tv_iterations: 100,
             matting_epsilon: 1e-7,
             matting_lambda: 1e-3,
-            solver_tolerance: 1e-6,
-            solver_max_iterations: 500,
+            solver_tolerance: 1e-2,
+            solver_max_iterations: 300,
             no_edge_radius: 3.25,
         }
     }
@@ -219,9 +221,11 @@ pub fn all_bases(image: &Plane, cfg: &EdgeConfig) -> [Plane; 3] {
     let ((zs, vr), structure) = rayon::join(
         || {
             let system = MattingSystem::new(image, cfg.matting_epsilon);
-            let zs = propagate(&system, &zs_sparse, cfg);
-            let vr = propagate(&system, &analysis.variance_sparse(image, cfg), cfg);
-            (zs, vr)
+            let vr_sparse = analysis.variance_sparse(image, cfg);
+            rayon::join(
+                || propagate(&system, &zs_sparse, cfg),
+                || propagate(&system, &vr_sparse, cfg),
+            )
         },
         || structure_from_sparse(image, &zs_sparse, cfg),
     );

@@ -103,12 +103,14 @@ pub fn matting_laplacian(guide: &Plane, epsilon: f64) -> Stencil {
 /// sparse maps (Zhuo–Sim and variance ratio share the input image as guide).
 pub struct MattingSystem {
     laplacian: Stencil,
+    guide: Vec<f64>,
 }
 
 impl MattingSystem {
     pub fn new(guide: &Plane, epsilon: f64) -> Self {
         MattingSystem {
             laplacian: matting_laplacian(guide, epsilon),
+            guide: guide.data.iter().map(|&v| v as f64).collect(),
         }
     }
 
@@ -135,26 +137,22 @@ impl MattingSystem {
             return (Plane::filled(w, h, mean as f32), trivial);
         }
         let mut a = self.laplacian.clone();
-        let mut b = vec![0.0; a.padded_len()];
-        for y in 0..h {
-            for x in 0..w {
-                let p = y * w + x;
-                if sparse.mask[p] {
-                    a.add_diagonal(p, settings.lambda);
-                    b[a.pad_index(x, y)] = settings.lambda * sparse.values.data[p] as f64;
-                }
+        let mut b = vec![0.0; w * h];
+        for (p, &known) in sparse.mask.iter().enumerate() {
+            if known {
+                a.add_diagonal(p, settings.lambda);
+                b[p] = settings.lambda * sparse.values.data[p] as f64;
             }
         }
-        let hierarchy = Hierarchy::new(a);
-        let a = hierarchy.fine();
+        // The coarse levels must represent what L leaves (almost) free: a + b·guide.
+        let near_null = vec![vec![1.0; w * h], self.guide.clone()];
+        let setup_start = std::time::Instant::now();
+        let hierarchy = Hierarchy::from_stencil(a, near_null);
+        let setup = setup_start.elapsed();
+        let solve_start = std::time::Instant::now();
         // Constants are (almost) free under L: the mean is a start close to the answer far
         // from the edges.
-        let mut x = vec![0.0; a.padded_len()];
-        for y in 0..h {
-            for xi in 0..w {
-                x[a.pad_index(xi, y)] = mean;
-            }
-        }
+        let mut x = vec![mean; w * h];
         let stats = pcg(
             &hierarchy,
             &b,
@@ -164,16 +162,23 @@ impl MattingSystem {
         );
         if std::env::var_os("DME_EDGE_DEBUG").is_some() {
             eprintln!(
-                "edge propagation {w}x{h}: {} known, {} iterations, relative residual {:.2e}, {} levels{}",
+                "edge propagation {w}x{h}: {} known, {} iterations, relative residual {:.2e}, \
+                 {} levels, setup {:.1?}, solve {:.1?}{}",
                 sparse.count(),
                 stats.iterations,
                 stats.relative_residual,
                 stats.levels,
-                if stats.converged { "" } else { " (NOT converged)" }
+                setup,
+                solve_start.elapsed(),
+                if stats.converged {
+                    ""
+                } else {
+                    " (NOT converged)"
+                }
             );
         }
         let map = Plane::from_fn(w, h, |xi, y| {
-            let v = x[a.pad_index(xi, y)] as f32;
+            let v = x[y * w + xi] as f32;
             if v.is_finite() {
                 v
             } else {
