@@ -199,7 +199,7 @@ pub(crate) mod tests {
 
     #[test]
     fn ratio_formula_inverts_the_model_and_rejects_out_of_range_ratios() {
-        let (s1, s2) = (1.0, 1.5);
+        let (s1, s2) = (1.0f64, 1.5f64);
         for sigma in [0.3, 1.0, 2.5] {
             let r = ((sigma * sigma + s2 * s2) / (sigma * sigma + s1 * s1)).sqrt();
             let got = sigma_from_ratio(r, s1, s2, 1.01, 3.3).unwrap();
