@@ -3,8 +3,12 @@
 //! then (L + λD) d = λ D ŝ with D the diagonal edge mask, solved by multigrid-preconditioned
 //! CG ([`super::multigrid`]).
 //!
-//! Set `DME_EDGE_DEBUG=1` to print every solve's iterations and residual to stderr; the same
-//! figures are returned as [`SolveStats`].
+//! Set `DME_EDGE_DEBUG=1` to print every solve's iterations, residual and times to stderr;
+//! the same figures are returned as [`SolveStats`].
+//!
+//! Measured at 360×360 (kodim05 crop, tolerance 1e-2): Zhuo–Sim 18 iterations, variance
+//! ratio 22, structure guide 33 (Jacobi-free plain-aggregation multigrid needed 358–492 at
+//! 1e-6, Jacobi-PCG thousands).
 
 pub use super::multigrid::SolveStats;
 use super::multigrid::{pcg, Hierarchy, Stencil};
