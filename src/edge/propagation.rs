@@ -7,8 +7,8 @@
 //! the same figures are returned as [`SolveStats`].
 //!
 //! Measured at 360×360 (kodim05 crop, tolerance 1e-2): Zhuo–Sim 18 iterations, variance
-//! ratio 22, structure guide 33 (Jacobi-free plain-aggregation multigrid needed 358–492 at
-//! 1e-6, Jacobi-PCG thousands).
+//! ratio 22, structure guide 33 (a first version with constant-only 2×2 aggregation needed
+//! 358–492 at 1e-6; Jacobi-PCG needs thousands).
 
 pub use super::multigrid::SolveStats;
 use super::multigrid::{pcg, Hierarchy, Stencil};
