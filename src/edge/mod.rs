@@ -17,6 +17,7 @@ pub mod canny;
 pub mod filters;
 pub mod multigrid;
 pub mod propagation;
+pub mod sparse;
 pub mod tvl1;
 pub mod variance_ratio;
 pub mod zhuo_sim;
