@@ -65,6 +65,22 @@ pub struct Args {
     /// Print only the summary rows, not the per-image table.
     #[arg(long)]
     summary_only: bool,
+    /// Deblurring evaluation instead (paper Tables 9-10): PSNR/SSIM of the blurry input and of
+    /// each method's deblurred result against the dataset's sharp images, and the mean gain.
+    #[arg(long, conflicts_with = "detect")]
+    deblur: bool,
+    /// Blur-detection evaluation instead (paper Tables 11-12): best-β accuracy and area under
+    /// the precision-recall curve per method. Ground truth: the dataset's maps (r > 1.5 px =
+    /// defocused) or --masks.
+    #[arg(long)]
+    detect: bool,
+    /// With --detect: folder of binary ground-truth masks (255 = blurred, the CUHK convention),
+    /// matched to the images by file stem.
+    #[arg(long, requires = "detect")]
+    masks: Option<PathBuf>,
+    /// With --detect: draw the precision-recall curves of all methods into this PNG.
+    #[arg(long, requires = "detect")]
+    plot: Option<PathBuf>,
 }
 
 /// A comma-separated method list as one argument (a bare `Vec` would make clap expect many).
@@ -100,6 +116,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None if args.realistic => None,
         None => Some("test".to_string()),
     };
+    if args.deblur || args.detect {
+        return run_applications(&args, &sets, &methods, &models, &options, split);
+    }
     let mut reports: Vec<(String, EvalReport)> = Vec::new();
     for (label, dir) in &sets {
         let dataset = Dataset::open(dir)?;
@@ -118,6 +137,102 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         write_json(path, &reports)?;
     }
     Ok(())
+}
+
+/// `--deblur` / `--detect`: the application tables of paper §5 on each set, maps estimated
+/// once per (image, method) and shared by the two.
+fn run_applications(
+    args: &Args,
+    sets: &[(String, PathBuf)],
+    methods: &[Method],
+    models: &Models,
+    options: &EstimateOptions,
+    split: Option<String>,
+) -> anyhow::Result<()> {
+    use dme::apps::evaluation::*;
+    let mut json = serde_json::Map::new();
+    for (label, dir) in sets {
+        let dataset = Dataset::open(dir)?;
+        let cache = std::cell::RefCell::new(std::collections::HashMap::new());
+        let maps = |e: &dme::dataset::Entry, m: Method| -> dme::Result<dme::Plane> {
+            if let Some(p) = cache.borrow().get(&(e.id.clone(), m)) {
+                return Ok(dme::Plane::clone(p));
+            }
+            let img = dme::imageio::load_luminance(&dataset.image_path(e))?;
+            let map = dme::estimate(
+                &img,
+                m,
+                options,
+                models.get(m),
+                &mut dme::Timings::default(),
+            )?;
+            cache.borrow_mut().insert((e.id.clone(), m), map.clone());
+            Ok(map)
+        };
+        let title = if label.is_empty() {
+            dir.display().to_string()
+        } else {
+            format!("{} [{label}]", dir.display())
+        };
+        if args.deblur {
+            let opts = DeblurEvalOptions {
+                split: split.clone(),
+                include_true_map: true,
+                ..DeblurEvalOptions::default()
+            };
+            let report = deblur_evaluation(&dataset, &maps, methods, &opts)?;
+            println!("{title}: deblurring, PSNR/SSIM against the sharp images\n");
+            print!("{}", report.table());
+            json.insert(format!("{label}deblur"), serde_json::to_value(&report)?);
+        }
+        if args.detect {
+            let truth = match &args.masks {
+                Some(d) => TruthMasks::Folder(d.clone()),
+                None => TruthMasks::default(),
+            };
+            let opts = DetectEvalOptions {
+                split: split.clone(),
+                truth,
+                ..DetectEvalOptions::default()
+            };
+            let report = detect_evaluation(&dataset, &maps, methods, &opts)?;
+            println!("{title}: blur detection\n");
+            print!("{}", report.table());
+            if let Some(plot) = &args.plot {
+                let path = if sets.len() > 1 {
+                    suffixed(plot, label)
+                } else {
+                    plot.clone()
+                };
+                dme::apps::plot::write_pr_plot(&path, &report)?;
+                eprintln!("wrote {}", path.display());
+            }
+            json.insert(format!("{label}detect"), serde_json::to_value(&report)?);
+        }
+        println!();
+    }
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&serde_json::Value::Object(json))?;
+        dme::imageio::write_atomic(path, |w| {
+            use std::io::Write;
+            w.write_all(text.as_bytes())
+                .map_err(|e| dme::DmeError::output(path, e.to_string()))
+        })?;
+    }
+    Ok(())
+}
+
+/// `pr.png` + `noisy` → `pr-noisy.png`.
+fn suffixed(path: &Path, label: &str) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "png".into());
+    path.with_file_name(format!("{stem}-{label}.{ext}"))
 }
 
 /// The dataset folders to evaluate, each with a label for the printed tables.

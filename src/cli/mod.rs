@@ -64,7 +64,6 @@ pub fn main() -> ExitCode {
 }
 
 /// Parse a comma-separated method list.
-#[allow(dead_code)]
 pub fn parse_methods(s: &str) -> Result<Vec<dme::Method>, String> {
     s.split(',')
         .filter(|p| !p.trim().is_empty())
