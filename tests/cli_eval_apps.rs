@@ -1,0 +1,68 @@
+//! `dme eval --deblur` and `--detect` through the binary on a tiny synthetic set.
+
+mod util;
+
+use util::*;
+
+#[test]
+fn deblur_and_detect_tables_and_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("ds");
+    let o = run(&[
+        "synth",
+        "--out",
+        ds.to_str().unwrap(),
+        "--train",
+        "0",
+        "--test",
+        "3",
+        "--size",
+        "64",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&[
+        "eval",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--methods",
+        "ml",
+        "--deblur",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("gain") && out.contains("true map"), "{out}");
+    // Deblurring with the true map must raise the mean PSNR over the blurry input.
+    let gain_line = out.lines().find(|l| l.starts_with("gain")).unwrap();
+    let true_gain: f64 = gain_line
+        .split_whitespace()
+        .last()
+        .unwrap()
+        .split('/')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(true_gain > 0.5, "{gain_line}");
+
+    let plot = dir.path().join("pr.png");
+    let json = dir.path().join("detect.json");
+    let o = run(&[
+        "eval",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--methods",
+        "ml1,ml",
+        "--detect",
+        "--plot",
+        plot.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("PR-AUC"), "{}", stdout(&o));
+    let img = image::open(&plot).unwrap();
+    assert!(img.width() >= 320 && img.height() >= 240);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(v["detect"]["methods"].as_array().unwrap().len() == 2, "{v}");
+}
