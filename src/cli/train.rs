@@ -1,8 +1,176 @@
-//! `dme train` (not implemented yet).
+//! `dme train`: fit a stacked RTF on a dataset folder (features cached next to the dataset).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use dme::dataset::Dataset;
+use dme::rtf::{self, BasisKind, Preset, TrainSample};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
 
 #[derive(clap::Args)]
-pub struct Args {}
+#[command(
+    after_long_help = "Examples:\n  dme train --dataset synth/ -o model.rtf\n  \
+dme train --dataset synth/ -o paper.rtf --preset paper\n  \
+dme train --dataset synth/ -o d4.rtf --stages 1 --depth 4      (Tables 3-4 ablations)"
+)]
+pub struct Args {
+    /// Dataset folder with manifest.json (from `dme synth`).
+    #[arg(long)]
+    dataset: PathBuf,
+    /// Output model file.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Configuration preset: default (what ships), paper (the paper's settings), tiny (tests).
+    #[arg(long, default_value = "default")]
+    preset: Preset,
+    /// Linear basis: none (b = [1], RTF_K), feature ([1, f1]), edge (edge estimators).
+    #[arg(long)]
+    basis: Option<BasisKind>,
+    /// Stack depth D_S.
+    #[arg(long)]
+    stages: Option<usize>,
+    /// Maximum tree depth D_T (validation picks the depth used).
+    #[arg(long)]
+    depth: Option<usize>,
+    /// Pairwise connectivity: 1, 3, 5 or 7.
+    #[arg(long)]
+    connectivity: Option<usize>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Manifest split to train on.
+    #[arg(long, default_value = "train")]
+    split: String,
+    /// Manifest split for validation (default: hold out some training images).
+    #[arg(long, default_value = "val")]
+    val_split: String,
+    /// Use at most this many training images (in manifest order).
+    #[arg(long)]
+    max_images: Option<usize>,
+    /// Do not cache features on disk (DIR/.dme-cache).
+    #[arg(long)]
+    no_cache: bool,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'dme train' is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut cfg = args.preset.config();
+    if let Some(b) = args.basis {
+        cfg.basis = b;
+        if b == BasisKind::One {
+            cfg.basis_prev_stage = false;
+        }
+    }
+    if let Some(s) = args.stages {
+        cfg.stages = s;
+    }
+    if let Some(d) = args.depth {
+        cfg.train.depth = d;
+    }
+    if let Some(c) = args.connectivity {
+        cfg.connectivity = c;
+    }
+    if let Some(s) = args.seed {
+        cfg.train.seed = s;
+    }
+    cfg.validate()?;
+    let ds = Dataset::open(&args.dataset)?;
+    let mut train_entries: Vec<_> = ds.split(Some(&args.split)).cloned().collect();
+    if let Some(m) = args.max_images {
+        train_entries.truncate(m);
+    }
+    let mut val_entries: Vec<_> = ds.split(Some(&args.val_split)).cloned().collect();
+    if train_entries.is_empty() {
+        bail!(
+            "{}: no images in split '{}'",
+            args.dataset.display(),
+            args.split
+        );
+    }
+    if val_entries.is_empty() && train_entries.len() >= 4 {
+        // Hold out every n-th training image, deterministically.
+        let every = (1.0 / cfg.train.validation_fraction.clamp(0.02, 0.5)).round() as usize;
+        let (mut keep, mut held) = (Vec::new(), Vec::new());
+        for (i, e) in train_entries.into_iter().enumerate() {
+            if i % every == every - 1 {
+                held.push(e);
+            } else {
+                keep.push(e);
+            }
+        }
+        train_entries = keep;
+        val_entries = held;
+    }
+    let cache_dir = (!args.no_cache).then(|| args.dataset.join(".dme-cache"));
+    let start = Instant::now();
+    let all: Vec<_> = train_entries.iter().chain(&val_entries).collect();
+    let bar = ProgressBar::new(all.len() as u64).with_style(
+        ProgressStyle::with_template("features {bar:30} {pos}/{len} [{elapsed}<{eta}]")
+            .expect("valid template"),
+    );
+    let samples: Vec<TrainSample> = all
+        .par_iter()
+        .map(|e| -> anyhow::Result<TrainSample> {
+            let cache = cache_dir
+                .as_ref()
+                .map(|d| rtf::data::cache_path(d, &e.id, &cfg));
+            let base = rtf::data::cached_base_inputs(&ds.image_path(e), cache.as_deref(), &cfg)?;
+            let gt = ds.ground_truth(e)?;
+            bar.inc(1);
+            Ok(TrainSample {
+                id: e.id.clone(),
+                base,
+                ground_truth: gt,
+            })
+        })
+        .collect::<anyhow::Result<_>>()?;
+    bar.finish_and_clear();
+    let (train, val) = samples.split_at(train_entries.len());
+    eprintln!(
+        "features of {} images in {:.1} s; training on {} images, validating on {}",
+        samples.len(),
+        start.elapsed().as_secs_f64(),
+        train.len(),
+        val.len()
+    );
+    let bar = ProgressBar::new_spinner().with_style(
+        ProgressStyle::with_template("{spinner} [{elapsed}] {msg}").expect("valid template"),
+    );
+    let mut progress = |ev: &rtf::TrainEvent| {
+        let who = match ev.fold {
+            Some(f) => format!("stage {} (fold {f})", ev.stage + 1),
+            None => format!("stage {}", ev.stage + 1),
+        };
+        let val = ev
+            .val_loss
+            .map_or(String::new(), |v| format!(" val {v:.4}"));
+        bar.println(format!(
+            "{who} depth {}/{}: train {:.4}{val} ({} leaves, CG ≤ {} it)",
+            ev.round, ev.rounds, ev.train_loss, ev.leaves, ev.cg_max_iterations
+        ));
+        bar.set_message(format!("{who} depth {}/{}", ev.round, ev.rounds));
+    };
+    let t0 = Instant::now();
+    let (model, report) = rtf::train(&cfg, train, val, &mut progress)?;
+    bar.finish_and_clear();
+    model
+        .save(&args.output)
+        .with_context(|| "saving the model")?;
+    for (i, s) in report.stages.iter().enumerate() {
+        eprintln!(
+            "stage {}: depth {} kept, train MSE {:.4}{}",
+            i + 1,
+            s.depth_used,
+            s.train_loss,
+            s.val_loss
+                .map_or(String::new(), |v| format!(", val MSE {v:.4}"))
+        );
+    }
+    eprintln!(
+        "trained in {:.1} s on {} pixels → {}",
+        t0.elapsed().as_secs_f64(),
+        report.train_pixels,
+        args.output.display()
+    );
+    Ok(())
 }

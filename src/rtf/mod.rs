@@ -1,28 +1,156 @@
-//! Regression Tree Field (SPEC §5). (Stub: filled in by the RTF work.)
+//! Regression Tree Field (SPEC §5; Jancsary et al. 2012; paper eq. 5–6): a Gaussian CRF whose
+//! factor parameters come from regression trees over the likelihood feature, stacked in
+//! stages, trained loss-specifically for MSE.
+//!
+//! Data flow: [`data`] (feature, statistics, basis → per-stage inputs) → [`tree`] (leaf of every
+//! factor) → [`factors`] (A and l as a stencil) → [`solve`] (PCG) → map. Training lives in
+//! [`train`] ([`objective`], [`lbfgs`], [`split`]); the file format in [`file`].
+
+pub mod config;
+pub mod data;
+pub mod factors;
+pub mod file;
+pub mod lbfgs;
+pub mod objective;
+pub mod solve;
+pub mod split;
+pub mod train;
+pub mod tree;
 
 use std::path::Path;
+
+pub use config::{BasisKind, ChannelConfig, Preset, RtfConfig, TrainConfig};
+pub use data::{BaseInputs, StageInputs};
+pub use solve::SolveStats;
+pub use train::{train, TrainEvent, TrainReport, TrainSample};
+pub use tree::{Node, SplitTest, Tree};
 
 use crate::error::{DmeError, Result};
 use crate::plane::Plane;
 use crate::timings::Timings;
 
+/// Range every prediction is clamped to (SPEC: radii in [0.5, 6]).
+pub const RADIUS_RANGE: (f32, f32) = (0.5, 6.0);
+
+/// One stage of the stack: a tree (with its leaf parameters) per factor type.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stage {
+    pub trees: Vec<Tree>,
+}
+
+impl Stage {
+    /// Predict one image from its stage inputs: d* = A⁻¹ l, clamped to [`RADIUS_RANGE`].
+    pub fn predict(
+        &self,
+        cfg: &RtfConfig,
+        stage: usize,
+        inputs: &StageInputs,
+    ) -> (Plane, SolveStats) {
+        let layout =
+            factors::FactorLayout::new(cfg.connectivity, data::basis_map_count(cfg, stage));
+        let leaves: Vec<Vec<u32>> = self
+            .trees
+            .iter()
+            .map(|t| t.leaf_map(&inputs.channels))
+            .collect();
+        let (w, h) = (inputs.channels[0].width, inputs.channels[0].height);
+        let params: Vec<Vec<f32>> = self.trees.iter().map(|t| t.params.clone()).collect();
+        let fi = factors::FactorInputs {
+            width: w,
+            height: h,
+            basis_maps: &inputs.basis_maps,
+            leaves: &leaves,
+        };
+        let sys = factors::assemble(&layout, &fi, &params);
+        let mut x: Vec<f32> = sys.rhs.iter().zip(&sys.diag).map(|(b, d)| b / d).collect();
+        let stats = solve::pcg(
+            &sys,
+            &sys.rhs,
+            &mut x,
+            cfg.cg_tolerance,
+            cfg.cg_max_iterations,
+        );
+        let (lo, hi) = RADIUS_RANGE;
+        let map = Plane::from_vec(
+            w,
+            h,
+            x.into_iter()
+                .map(|v| if v.is_finite() { v.clamp(lo, hi) } else { lo })
+                .collect(),
+        );
+        (map, stats)
+    }
+}
+
 /// A trained, stacked RTF with the configuration of every stage it needs.
-#[derive(Clone, Debug)]
-pub struct Model {}
+#[derive(Clone, Debug, PartialEq)]
+pub struct Model {
+    pub config: RtfConfig,
+    pub stages: Vec<Stage>,
+}
+
+static EMBEDDED_FULL: Option<&[u8]> = None;
+static EMBEDDED_RTF: Option<&[u8]> = None;
 
 impl Model {
     /// Read a model file; a corrupt, truncated or other-version file is a clear error.
     pub fn load(path: &Path) -> Result<Model> {
-        Err(DmeError::model(path, "RTF models are not supported yet"))
+        let bytes = std::fs::read(path).map_err(|e| DmeError::model(path, e.to_string()))?;
+        file::decode(&bytes).map_err(|m| DmeError::model(path, m))
+    }
+
+    /// Write the model atomically.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let bytes = file::encode(self);
+        crate::imageio::write_atomic(path, |w| {
+            use std::io::Write;
+            w.write_all(&bytes)
+                .map_err(|e| DmeError::output(path, e.to_string()))
+        })
     }
 
     /// The model shipped inside the binary: the full method's (`with_basis`) or RTF_K's.
-    pub fn embedded(_with_basis: bool) -> Option<Model> {
-        None
+    pub fn embedded(with_basis: bool) -> Option<Model> {
+        let bytes = if with_basis {
+            EMBEDDED_FULL
+        } else {
+            EMBEDDED_RTF
+        }?;
+        file::decode(bytes).ok()
     }
 
     /// Run the model's whole pipeline (its own feature and basis settings) on an image.
-    pub fn estimate(&self, _image: &Plane, _timings: &mut Timings) -> Result<Plane> {
-        Err(DmeError::Other("the RTF is not implemented yet".into()))
+    pub fn estimate(&self, image: &Plane, timings: &mut Timings) -> Result<Plane> {
+        self.estimate_with_stats(image, timings).map(|(m, _)| m)
+    }
+
+    /// [`Model::estimate`], also returning every stage's CG statistics.
+    pub fn estimate_with_stats(
+        &self,
+        image: &Plane,
+        timings: &mut Timings,
+    ) -> Result<(Plane, Vec<SolveStats>)> {
+        if image.width < 2 || image.height < 2 {
+            return Err(DmeError::ImageSize {
+                width: image.width,
+                height: image.height,
+                message: "the RTF needs at least 2×2 pixels".into(),
+            });
+        }
+        let base = BaseInputs::compute(image, &self.config, timings)?;
+        Ok(timings.time("rtf", || self.predict_base(&base)))
+    }
+
+    /// Run the stages on precomputed inputs.
+    pub fn predict_base(&self, base: &BaseInputs) -> (Plane, Vec<SolveStats>) {
+        let mut prev: Option<Plane> = None;
+        let mut stats = Vec::new();
+        for (m, stage) in self.stages.iter().enumerate() {
+            let inputs = data::stage_inputs(base, prev.as_ref(), &self.config);
+            let (map, st) = stage.predict(&self.config, m, &inputs);
+            stats.push(st);
+            prev = Some(map);
+        }
+        (prev.expect("a model has at least one stage"), stats)
     }
 }

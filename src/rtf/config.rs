@@ -1,0 +1,240 @@
+//! Every tunable of the RTF (SPEC §5) as data: a model file carries the whole of it.
+
+use serde::{Deserialize, Serialize};
+
+use crate::edge::EdgeConfig;
+use crate::error::{DmeError, Result};
+use crate::likelihood::LikelihoodConfig;
+
+/// The linear basis b of the factors (SPEC §4 "Basis layout").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BasisKind {
+    /// b = [1]: the paper's L2oris + RTF_K.
+    One,
+    /// A continuous basis from the feature: unary [1, f1], pairwise [1, f1(p), f1(q)].
+    Feature,
+    /// The edge-based estimators: unary [1, e1, e2, e3], pairwise [1, e(p)…, e(q)…].
+    Edge,
+}
+
+impl std::str::FromStr for BasisKind {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "none" | "one" => Ok(BasisKind::One),
+            "feature" => Ok(BasisKind::Feature),
+            "edge" => Ok(BasisKind::Edge),
+            other => Err(format!("unknown basis '{other}' (none, feature or edge)")),
+        }
+    }
+}
+
+/// Which input channels the split tests may look at (the K feature radii always).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ChannelConfig {
+    /// The log-likelihoods of maxima 2…K relative to the first (a confidence).
+    pub rel_loglik: bool,
+    /// Local image statistics: log gradient energy and local contrast.
+    pub local_stats: bool,
+    /// The basis maps (edge estimators or feature basis) as split channels.
+    pub basis_maps: bool,
+    /// Window (odd) of the local statistics.
+    pub stats_window: usize,
+}
+
+impl Default for ChannelConfig {
+    fn default() -> Self {
+        ChannelConfig {
+            rel_loglik: true,
+            local_stats: true,
+            basis_maps: true,
+            stats_window: 7,
+        }
+    }
+}
+
+/// Settings of training only (inference ignores them; kept in the file for provenance).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Maximum tree depth D_T; validation picks the depth actually used.
+    pub depth: usize,
+    /// Random candidate split tests per tree node and level.
+    pub candidates: usize,
+    /// Thresholds tried per candidate test (quantiles of the node's data).
+    pub thresholds: usize,
+    pub min_samples_unary: usize,
+    pub min_samples_pairwise: usize,
+    /// Fraction of pixels whose factors feed the split statistics.
+    pub split_sample_rate: f32,
+    /// L-BFGS iterations before each growth, and in the last round of a stage.
+    pub lbfgs_iterations: usize,
+    pub lbfgs_final_iterations: usize,
+    pub lbfgs_memory: usize,
+    /// Relative CG tolerance while training (SPEC: 1e-4 keeps the gradient error ≈ 0.2 %).
+    pub cg_tolerance: f32,
+    /// k of the k-fold cross-fitting between stages (< 2: stages see in-sample predictions).
+    pub folds: usize,
+    /// Fraction of training images held out for validation when the dataset has no `val`.
+    pub validation_fraction: f32,
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            depth: 10,
+            candidates: 192,
+            thresholds: 64,
+            min_samples_unary: 16,
+            min_samples_pairwise: 64,
+            split_sample_rate: 0.08,
+            lbfgs_iterations: 12,
+            lbfgs_final_iterations: 40,
+            lbfgs_memory: 10,
+            cg_tolerance: 1e-4,
+            folds: 2,
+            validation_fraction: 0.1,
+            seed: 1,
+        }
+    }
+}
+
+/// The full configuration of a stacked RTF.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RtfConfig {
+    pub likelihood: LikelihoodConfig,
+    pub edge: EdgeConfig,
+    /// Pairwise connectivity window: 1 (unary only), 3, 5 or 7.
+    pub connectivity: usize,
+    pub basis: BasisKind,
+    /// Add the previous stage's prediction to the basis maps of stages ≥ 2.
+    pub basis_prev_stage: bool,
+    pub channels: ChannelConfig,
+    /// Stack depth D_S.
+    pub stages: usize,
+    /// Eigenvalue bounds of every Q.
+    pub lambda_min: f32,
+    pub lambda_max: f32,
+    /// Relative CG tolerance and iteration cap at inference.
+    pub cg_tolerance: f32,
+    pub cg_max_iterations: usize,
+    pub train: TrainConfig,
+}
+
+impl Default for RtfConfig {
+    fn default() -> Self {
+        Preset::Default.config()
+    }
+}
+
+/// Named configurations (`dme train --preset`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// What ships: richer split channels, a continuous basis, depth from validation.
+    Default,
+    /// The paper's settings: K = 5 radii only, b = [1], D_S = 3, D_T = 10.
+    Paper,
+    /// For tests: shallow, few candidates, tight CG.
+    Tiny,
+}
+
+impl std::str::FromStr for Preset {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "default" => Ok(Preset::Default),
+            "paper" => Ok(Preset::Paper),
+            "tiny" => Ok(Preset::Tiny),
+            other => Err(format!("unknown preset '{other}' (default, paper or tiny)")),
+        }
+    }
+}
+
+impl Preset {
+    pub fn config(self) -> RtfConfig {
+        let base = RtfConfig {
+            likelihood: LikelihoodConfig::default(),
+            edge: EdgeConfig::default(),
+            connectivity: 5,
+            basis: BasisKind::Feature,
+            basis_prev_stage: true,
+            channels: ChannelConfig::default(),
+            stages: 3,
+            lambda_min: 1e-3,
+            lambda_max: 1e3,
+            cg_tolerance: 1e-6,
+            cg_max_iterations: 2000,
+            train: TrainConfig::default(),
+        };
+        match self {
+            Preset::Default => base,
+            Preset::Paper => RtfConfig {
+                basis: BasisKind::One,
+                basis_prev_stage: false,
+                channels: ChannelConfig {
+                    rel_loglik: false,
+                    local_stats: false,
+                    basis_maps: false,
+                    ..ChannelConfig::default()
+                },
+                ..base
+            },
+            Preset::Tiny => RtfConfig {
+                connectivity: 3,
+                stages: 1,
+                train: TrainConfig {
+                    depth: 3,
+                    candidates: 48,
+                    thresholds: 16,
+                    split_sample_rate: 1.0,
+                    lbfgs_iterations: 15,
+                    lbfgs_final_iterations: 30,
+                    cg_tolerance: 1e-7,
+                    folds: 2,
+                    validation_fraction: 0.25,
+                    ..TrainConfig::default()
+                },
+                ..base
+            },
+        }
+    }
+}
+
+impl RtfConfig {
+    pub fn validate(&self) -> Result<()> {
+        if ![1, 3, 5, 7].contains(&self.connectivity) {
+            return Err(DmeError::Config(format!(
+                "connectivity {} (one of 1, 3, 5, 7)",
+                self.connectivity
+            )));
+        }
+        if self.stages == 0 {
+            return Err(DmeError::Config("stages must be at least 1".into()));
+        }
+        if !(self.lambda_min > 0.0 && self.lambda_min < self.lambda_max) {
+            return Err(DmeError::Config(format!(
+                "eigenvalue bounds [{}, {}] must satisfy 0 < min < max",
+                self.lambda_min, self.lambda_max
+            )));
+        }
+        if self.likelihood.k == 0 {
+            return Err(DmeError::Config("the feature needs K ≥ 1".into()));
+        }
+        if self.train.candidates == 0 || self.train.thresholds == 0 {
+            return Err(DmeError::Config(
+                "split search needs ≥ 1 candidate and threshold".into(),
+            ));
+        }
+        if !(self.train.split_sample_rate > 0.0 && self.train.split_sample_rate <= 1.0) {
+            return Err(DmeError::Config(
+                "split_sample_rate must be in (0, 1]".into(),
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,314 @@
+//! Inputs of the RTF from an image: feature channels, local statistics, basis maps, and the
+//! per-stage assembly of split channels and basis (SPEC §5 "Channels").
+
+use std::path::Path;
+
+use super::config::{BasisKind, RtfConfig};
+use crate::error::Result;
+use crate::plane::Plane;
+use crate::timings::Timings;
+
+/// Everything an image contributes before stacking; computed once per image and cached.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BaseInputs {
+    /// The K feature radii (sorted by likelihood).
+    pub radii: Vec<Plane>,
+    /// Log-likelihoods relative to the first maximum (K planes, the first ≡ 0).
+    pub rel_loglik: Vec<Plane>,
+    /// Local statistics (log gradient energy, contrast); empty when not configured.
+    pub stats: Vec<Plane>,
+    /// The edge-based estimates (basis `Edge`); empty otherwise.
+    pub edge: Vec<Plane>,
+}
+
+impl BaseInputs {
+    pub fn width(&self) -> usize {
+        self.radii[0].width
+    }
+    pub fn height(&self) -> usize {
+        self.radii[0].height
+    }
+
+    /// Compute the inputs of `image` with the model's own feature and basis settings.
+    pub fn compute(image: &Plane, cfg: &RtfConfig, timings: &mut Timings) -> Result<BaseInputs> {
+        let feature = crate::likelihood::compute_feature(image, &cfg.likelihood, timings)?;
+        let stats = if cfg.channels.local_stats {
+            timings.time("rtf-stats", || {
+                local_stats(image, cfg.channels.stats_window)
+            })
+        } else {
+            Vec::new()
+        };
+        let edge = if cfg.basis == BasisKind::Edge {
+            timings.time("edge", || {
+                vec![
+                    crate::edge::zhuo_sim(image, &cfg.edge),
+                    crate::edge::variance_ratio(image, &cfg.edge),
+                    crate::edge::structure_guided(image, &cfg.edge),
+                ]
+            })
+        } else {
+            Vec::new()
+        };
+        Ok(BaseInputs {
+            radii: feature.radii,
+            rel_loglik: feature.rel_loglik,
+            stats,
+            edge,
+        })
+    }
+
+    /// Inputs from given feature planes only (no statistics, no edge maps): for tests and for
+    /// callers that computed the feature themselves.
+    pub fn compute_from_parts(radii: Vec<Plane>, rel_loglik: Vec<Plane>) -> BaseInputs {
+        BaseInputs {
+            radii,
+            rel_loglik,
+            stats: Vec::new(),
+            edge: Vec::new(),
+        }
+    }
+
+    /// Serialise (for the on-disk feature cache).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::new();
+        for group in [&self.radii, &self.rel_loglik, &self.stats, &self.edge] {
+            out.extend((group.len() as u32).to_le_bytes());
+            for p in group.iter() {
+                out.extend((p.width as u32).to_le_bytes());
+                out.extend((p.height as u32).to_le_bytes());
+                for v in &p.data {
+                    out.extend(v.to_le_bytes());
+                }
+            }
+        }
+        out
+    }
+
+    pub fn from_bytes(bytes: &[u8]) -> Option<BaseInputs> {
+        let mut pos = 0usize;
+        let u32_at = |pos: &mut usize| -> Option<u32> {
+            let v = u32::from_le_bytes(bytes.get(*pos..*pos + 4)?.try_into().ok()?);
+            *pos += 4;
+            Some(v)
+        };
+        let mut groups = Vec::new();
+        for _ in 0..4 {
+            let count = u32_at(&mut pos)? as usize;
+            let mut planes = Vec::new();
+            for _ in 0..count {
+                let w = u32_at(&mut pos)? as usize;
+                let h = u32_at(&mut pos)? as usize;
+                let raw = bytes.get(pos..pos + 4 * w * h)?;
+                pos += 4 * w * h;
+                let data = raw
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+                    .collect();
+                planes.push(Plane::from_vec(w, h, data));
+            }
+            groups.push(planes);
+        }
+        if pos != bytes.len() || groups[0].is_empty() {
+            return None;
+        }
+        let edge = groups.pop()?;
+        let stats = groups.pop()?;
+        let rel_loglik = groups.pop()?;
+        let radii = groups.pop()?;
+        Some(BaseInputs {
+            radii,
+            rel_loglik,
+            stats,
+            edge,
+        })
+    }
+}
+
+/// Inputs of the image for one stage: split-test channels and basis maps.
+#[derive(Clone, Debug)]
+pub struct StageInputs {
+    pub channels: Vec<Plane>,
+    pub basis_maps: Vec<Plane>,
+}
+
+/// Number of basis maps m of a stage (unary B = 1 + m).
+pub fn basis_map_count(cfg: &RtfConfig, stage: usize) -> usize {
+    let own = match cfg.basis {
+        BasisKind::One => 0,
+        BasisKind::Feature => 1,
+        BasisKind::Edge => 3,
+    };
+    own + usize::from(cfg.basis_prev_stage && stage > 0 && cfg.basis != BasisKind::One)
+}
+
+/// Assemble a stage's inputs; `prev` is the previous stage's prediction (stages ≥ 2).
+pub fn stage_inputs(base: &BaseInputs, prev: Option<&Plane>, cfg: &RtfConfig) -> StageInputs {
+    let mut basis_maps: Vec<Plane> = match cfg.basis {
+        BasisKind::One => Vec::new(),
+        BasisKind::Feature => vec![base.radii[0].clone()],
+        BasisKind::Edge => base.edge.clone(),
+    };
+    if let Some(prev) = prev {
+        if cfg.basis_prev_stage && cfg.basis != BasisKind::One {
+            basis_maps.push(prev.clone());
+        }
+    }
+    let mut channels = base.radii.clone();
+    if cfg.channels.rel_loglik {
+        channels.extend(base.rel_loglik.iter().skip(1).cloned());
+    }
+    channels.extend(base.stats.iter().cloned());
+    if cfg.channels.basis_maps {
+        channels.extend(base.edge.iter().cloned());
+    }
+    if let Some(prev) = prev {
+        channels.push(prev.clone());
+    }
+    StageInputs {
+        channels,
+        basis_maps,
+    }
+}
+
+/// Box sum over a (2r+1)² window with clamped borders, via a summed-area table.
+fn box_mean(src: &Plane, r: usize) -> Plane {
+    let (w, h) = (src.width, src.height);
+    let mut sat = vec![0.0f64; (w + 1) * (h + 1)];
+    for y in 0..h {
+        let mut row = 0.0f64;
+        for x in 0..w {
+            row += src.data[y * w + x] as f64;
+            sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
+        }
+    }
+    Plane::from_fn(w, h, |x, y| {
+        let x0 = x.saturating_sub(r);
+        let y0 = y.saturating_sub(r);
+        let x1 = (x + r + 1).min(w);
+        let y1 = (y + r + 1).min(h);
+        let s = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0]
+            + sat[y0 * (w + 1) + x0];
+        (s / ((x1 - x0) * (y1 - y0)) as f64) as f32
+    })
+}
+
+/// Local statistics: log10 of the mean squared gradient, and the local standard deviation.
+pub fn local_stats(image: &Plane, window: usize) -> Vec<Plane> {
+    let r = window / 2;
+    let g2 = Plane::from_fn(image.width, image.height, |x, y| {
+        let (x, y) = (x as isize, y as isize);
+        let gx = 0.5 * (image.get_clamped(x + 1, y) - image.get_clamped(x - 1, y));
+        let gy = 0.5 * (image.get_clamped(x, y + 1) - image.get_clamped(x, y - 1));
+        gx * gx + gy * gy
+    });
+    let energy = box_mean(&g2, r).map(|v| (v + 1e-8).log10());
+    let mean = box_mean(image, r);
+    let sq = box_mean(&image.map(|v| v * v), r);
+    let contrast = Plane::from_vec(
+        image.width,
+        image.height,
+        sq.data
+            .iter()
+            .zip(&mean.data)
+            .map(|(s, m)| (s - m * m).max(0.0).sqrt())
+            .collect(),
+    );
+    vec![energy, contrast]
+}
+
+/// The cache file of an image's base inputs: keyed by the settings that produce them.
+pub fn cache_path(cache_dir: &Path, id: &str, cfg: &RtfConfig) -> std::path::PathBuf {
+    let key = serde_json::json!({
+        "likelihood": cfg.likelihood,
+        "edge": cfg.edge,
+        "basis": cfg.basis == BasisKind::Edge,
+        "stats": cfg.channels.local_stats,
+        "window": cfg.channels.stats_window,
+    });
+    let crc = crc32fast::hash(key.to_string().as_bytes());
+    let safe: String = id
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    cache_dir.join(format!("{safe}-{crc:08x}.bin"))
+}
+
+/// Base inputs of a dataset image, read from the on-disk cache when it holds them (the cache
+/// is best effort: an unwritable dataset folder just means recomputing next time).
+pub fn cached_base_inputs(
+    image_path: &Path,
+    cache_file: Option<&Path>,
+    cfg: &RtfConfig,
+) -> Result<BaseInputs> {
+    if let Some(cf) = cache_file {
+        if let Ok(bytes) = std::fs::read(cf) {
+            if let Some(b) = BaseInputs::from_bytes(&bytes) {
+                return Ok(b);
+            }
+        }
+    }
+    let image = crate::imageio::load_luminance(image_path)?;
+    let base = BaseInputs::compute(&image, cfg, &mut Timings::default())?;
+    if let Some(cf) = cache_file {
+        if let Some(dir) = cf.parent() {
+            let _ = std::fs::create_dir_all(dir);
+        }
+        let bytes = base.to_bytes();
+        let _ = crate::imageio::write_atomic(cf, |w| {
+            use std::io::Write;
+            w.write_all(&bytes)
+                .map_err(|e| crate::error::DmeError::output(cf, e.to_string()))
+        });
+    }
+    Ok(base)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base_inputs_round_trip_through_bytes() {
+        let p = Plane::from_fn(5, 3, |x, y| (x + 10 * y) as f32);
+        let b = BaseInputs {
+            radii: vec![p.clone(), p.clone()],
+            rel_loglik: vec![p.clone()],
+            stats: vec![],
+            edge: vec![p.clone()],
+        };
+        let bytes = b.to_bytes();
+        assert_eq!(BaseInputs::from_bytes(&bytes), Some(b));
+        assert_eq!(BaseInputs::from_bytes(&bytes[..bytes.len() - 1]), None);
+    }
+
+    #[test]
+    fn contrast_is_zero_on_flat_and_positive_on_texture() {
+        let flat = Plane::filled(9, 9, 0.5);
+        let s = local_stats(&flat, 5);
+        assert!(s[1].data.iter().all(|&v| v.abs() < 1e-4));
+        let tex = Plane::from_fn(9, 9, |x, _| ((x / 2) % 2) as f32);
+        let s = local_stats(&tex, 5);
+        assert!(s[1].data.iter().all(|&v| v > 0.3));
+        assert!(s[0].get(4, 4) > -1.5 && s[0].get(4, 4) > local_stats(&flat, 5)[0].get(4, 4) + 3.0);
+    }
+}
+
+/// Number of split-test channels of a stage (must match [`stage_inputs`]).
+pub fn channel_count(cfg: &RtfConfig, stage: usize) -> usize {
+    let k = cfg.likelihood.k;
+    k + if cfg.channels.rel_loglik { k - 1 } else { 0 }
+        + if cfg.channels.local_stats { 2 } else { 0 }
+        + if cfg.channels.basis_maps && cfg.basis == BasisKind::Edge {
+            3
+        } else {
+            0
+        }
+        + usize::from(stage > 0)
+}

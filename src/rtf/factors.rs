@@ -1,0 +1,451 @@
+//! Factor types, leaf parameter layout, and the assembly of the Gaussian system A d = l as a
+//! matrix-free stencil (SPEC §5: E = Σ_F ½ d_Fᵀ Q d_F − d_Fᵀ W b_F, A = Σ Q_F, l = Σ W b_F).
+//!
+//! Leaf parameters of a unary type: `[w_0 … w_{B-1}, q]`; of a pairwise type (variables p and
+//! q = p + offset): `[w_p(0..B), w_q(0..B), a, c, e]` with Q = [[a, c], [c, e]].
+
+use crate::plane::Plane;
+
+/// The factor types of a connectivity: type 0 is unary, the rest pairwise with offsets.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FactorLayout {
+    /// (dx, dy) of every type; (0, 0) for the unary type 0.
+    pub offsets: Vec<(i32, i32)>,
+    /// Number of basis maps m: unary B = 1 + m, pairwise B = 1 + 2m.
+    pub basis_maps: usize,
+}
+
+impl FactorLayout {
+    /// Offsets of a c×c window preceding the centre in raster order (5×5: SPEC's 12).
+    pub fn new(connectivity: usize, basis_maps: usize) -> FactorLayout {
+        let h = (connectivity / 2) as i32;
+        let mut offsets = vec![(0, 0)];
+        for dy in -h..=0 {
+            for dx in -h..=h {
+                if dy < 0 || dx < 0 {
+                    offsets.push((dx, dy));
+                }
+            }
+        }
+        FactorLayout {
+            offsets,
+            basis_maps,
+        }
+    }
+
+    pub fn types(&self) -> usize {
+        self.offsets.len()
+    }
+
+    pub fn is_unary(&self, t: usize) -> bool {
+        t == 0
+    }
+
+    pub fn basis_dim(&self, t: usize) -> usize {
+        if t == 0 {
+            1 + self.basis_maps
+        } else {
+            1 + 2 * self.basis_maps
+        }
+    }
+
+    /// Parameters per leaf of type t.
+    pub fn param_dim(&self, t: usize) -> usize {
+        let b = self.basis_dim(t);
+        if t == 0 {
+            b + 1
+        } else {
+            2 * b + 3
+        }
+    }
+
+    /// Initial leaf parameters: unary predicts `mean` with q = 1, pairwise couples weakly.
+    pub fn initial_params(&self, t: usize, mean: f32, lambda_min: f32) -> Vec<f32> {
+        let mut p = vec![0.0; self.param_dim(t)];
+        if t == 0 {
+            p[0] = mean;
+            *p.last_mut().unwrap() = 1.0;
+        } else {
+            let n = p.len();
+            p[n - 3] = 0.01 + lambda_min;
+            p[n - 2] = -0.01;
+            p[n - 1] = 0.01 + lambda_min;
+        }
+        p
+    }
+}
+
+/// Keep the Q block of a leaf within the eigenvalue bounds (symmetric by construction).
+pub fn project_leaf(params: &mut [f32], unary: bool, lo: f32, hi: f32) {
+    let n = params.len();
+    if unary {
+        params[n - 1] = params[n - 1].clamp(lo, hi);
+    } else {
+        let (a, c, e) = project_2x2(params[n - 3], params[n - 2], params[n - 1], lo, hi);
+        params[n - 3] = a;
+        params[n - 2] = c;
+        params[n - 1] = e;
+    }
+}
+
+/// Closed-form eigenvalue clamp of the symmetric 2×2 [[a, c], [c, e]].
+pub fn project_2x2(a: f32, c: f32, e: f32, lo: f32, hi: f32) -> (f32, f32, f32) {
+    let (a, c, e) = (a as f64, c as f64, e as f64);
+    let (lo, hi) = (lo as f64, hi as f64);
+    let m = 0.5 * (a + e);
+    let d = 0.5 * (a - e);
+    let r = (d * d + c * c).sqrt();
+    let l1 = (m + r).clamp(lo, hi);
+    let l2 = (m - r).clamp(lo, hi);
+    if r <= 1e-30 {
+        return (l1 as f32, 0.0, l1 as f32);
+    }
+    let (cos2, sin2) = (d / r, c / r);
+    let mean = 0.5 * (l1 + l2);
+    let half = 0.5 * (l1 - l2);
+    (
+        (mean + half * cos2) as f32,
+        (half * sin2) as f32,
+        (mean - half * cos2) as f32,
+    )
+}
+
+/// Eigenvalues of the Q block of a leaf (one for unary), computed in f64. The f32 storage of
+/// [[a, c], [c, e]] itself perturbs them by up to ~1e-7·(|a| + |c| + |e|).
+pub fn leaf_eigenvalues(params: &[f32], unary: bool) -> Vec<f64> {
+    let n = params.len();
+    if unary {
+        return vec![params[n - 1] as f64];
+    }
+    let (a, c, e) = (
+        params[n - 3] as f64,
+        params[n - 2] as f64,
+        params[n - 1] as f64,
+    );
+    let m = 0.5 * (a + e);
+    let r = (0.25 * (a - e) * (a - e) + c * c).sqrt();
+    vec![m - r, m + r]
+}
+
+/// Per-image view of the inputs the factors need: the basis maps and the leaf of every factor.
+pub struct FactorInputs<'a> {
+    pub width: usize,
+    pub height: usize,
+    pub basis_maps: &'a [Plane],
+    /// leaf index per pixel for every type (pairwise: factor anchored at its first pixel p).
+    pub leaves: &'a [Vec<u32>],
+}
+
+/// Valid anchor range of a pairwise offset: pixels p with p + (dx, dy) inside the image.
+#[inline]
+pub fn anchor_range(dx: i32, dy: i32, w: usize, h: usize) -> (usize, usize, usize, usize) {
+    let x0 = (-dx).max(0) as usize;
+    let x1 = (w as i32 - dx.max(0)).max(0) as usize;
+    let y0 = (-dy).max(0) as usize;
+    let y1 = (h as i32 - dy.max(0)).max(0) as usize;
+    (x0, x1.max(x0), y0, y1.max(y0))
+}
+
+/// The assembled system of one image: diagonal, one coupling plane per pairwise type, and l.
+pub struct System {
+    pub width: usize,
+    pub height: usize,
+    pub diag: Vec<f32>,
+    /// Coupling between p and p + offset, stored at p (0 where the factor does not exist).
+    pub coupling: Vec<Vec<f32>>,
+    pub offsets: Vec<(i32, i32)>,
+    pub rhs: Vec<f32>,
+}
+
+/// Basis value k of the unary factor at p.
+#[inline]
+fn basis_unary(maps: &[Plane], k: usize, p: usize) -> f32 {
+    if k == 0 {
+        1.0
+    } else {
+        maps[k - 1].data[p]
+    }
+}
+
+/// Basis value k of the pairwise factor (p, q): [1, M(p)…, M(q)…].
+#[inline]
+fn basis_pair(maps: &[Plane], k: usize, p: usize, q: usize) -> f32 {
+    let m = maps.len();
+    if k == 0 {
+        1.0
+    } else if k <= m {
+        maps[k - 1].data[p]
+    } else {
+        maps[k - 1 - m].data[q]
+    }
+}
+
+/// Assemble A and l of one image from the leaf parameters (`params[t]`: leaves × param_dim).
+pub fn assemble(layout: &FactorLayout, inputs: &FactorInputs, params: &[Vec<f32>]) -> System {
+    let (w, h) = (inputs.width, inputs.height);
+    let n = w * h;
+    let maps = inputs.basis_maps;
+    let mut diag = vec![0.0f32; n];
+    let mut rhs = vec![0.0f32; n];
+    // unary
+    {
+        let pd = layout.param_dim(0);
+        let bd = layout.basis_dim(0);
+        let pr = &params[0];
+        for p in 0..n {
+            let leaf = &pr[inputs.leaves[0][p] as usize * pd..][..pd];
+            diag[p] += leaf[bd];
+            let mut s = leaf[0];
+            for k in 1..bd {
+                s += leaf[k] * basis_unary(maps, k, p);
+            }
+            rhs[p] += s;
+        }
+    }
+    let mut coupling = Vec::with_capacity(layout.types() - 1);
+    for t in 1..layout.types() {
+        let (dx, dy) = layout.offsets[t];
+        let pd = layout.param_dim(t);
+        let bd = layout.basis_dim(t);
+        let pr = &params[t];
+        let lv = &inputs.leaves[t];
+        let mut c = vec![0.0f32; n];
+        let (x0, x1, y0, y1) = anchor_range(dx, dy, w, h);
+        let shift = dy as isize * w as isize + dx as isize;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let p = y * w + x;
+                let q = (p as isize + shift) as usize;
+                let leaf = &pr[lv[p] as usize * pd..][..pd];
+                diag[p] += leaf[2 * bd];
+                c[p] = leaf[2 * bd + 1];
+                diag[q] += leaf[2 * bd + 2];
+                let (mut sp, mut sq) = (leaf[0], leaf[bd]);
+                for k in 1..bd {
+                    let b = basis_pair(maps, k, p, q);
+                    sp += leaf[k] * b;
+                    sq += leaf[bd + k] * b;
+                }
+                rhs[p] += sp;
+                rhs[q] += sq;
+            }
+        }
+        coupling.push(c);
+    }
+    System {
+        width: w,
+        height: h,
+        diag,
+        coupling,
+        offsets: layout.offsets[1..].to_vec(),
+        rhs,
+    }
+}
+
+impl System {
+    /// out = A x (the 25-point stencil for 5×5 connectivity).
+    pub fn apply(&self, x: &[f32], out: &mut [f32]) {
+        let (w, h) = (self.width, self.height);
+        for ((o, &d), &xv) in out.iter_mut().zip(&self.diag).zip(x) {
+            *o = d * xv;
+        }
+        for (c, &(dx, dy)) in self.coupling.iter().zip(&self.offsets) {
+            let (x0, x1, y0, y1) = anchor_range(dx, dy, w, h);
+            let shift = dy as isize * w as isize + dx as isize;
+            for y in y0..y1 {
+                let p0 = y * w + x0;
+                let p1 = y * w + x1;
+                let q0 = (p0 as isize + shift) as usize;
+                let cr = &c[p0..p1];
+                // gather: out[p] += c[p] x[q]
+                {
+                    let xq = &x[q0..q0 + (p1 - p0)];
+                    let op = &mut out[p0..p1];
+                    for i in 0..cr.len() {
+                        op[i] += cr[i] * xq[i];
+                    }
+                }
+                // scatter: out[q] += c[p] x[p]
+                {
+                    let xp = &x[p0..p1];
+                    let oq = &mut out[q0..q0 + (p1 - p0)];
+                    for i in 0..cr.len() {
+                        oq[i] += cr[i] * xp[i];
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Accumulate ∂ℓ/∂θ of one image into `grad[t]` (leaves × param_dim, f64) from the solution μ
+/// and the adjoint λ: ∂ℓ/∂W_F += λ_F b_Fᵀ, ∂ℓ/∂Q_F += −sym(λ_F μ_Fᵀ).
+pub fn accumulate_gradient(
+    layout: &FactorLayout,
+    inputs: &FactorInputs,
+    mu: &[f32],
+    lambda: &[f32],
+    grad: &mut [Vec<f64>],
+) {
+    let (w, h) = (inputs.width, inputs.height);
+    let maps = inputs.basis_maps;
+    let mut contrib: Vec<f32> = Vec::new();
+    for t in 0..layout.types() {
+        let pd = layout.param_dim(t);
+        contrib.resize(pd, 0.0);
+        let g = &mut grad[t];
+        let lv = &inputs.leaves[t];
+        if t == 0 {
+            for p in 0..w * h {
+                factor_gradient(layout, t, maps, mu, lambda, p, p, &mut contrib);
+                let base = lv[p] as usize * pd;
+                for (gi, &ci) in g[base..base + pd].iter_mut().zip(&contrib) {
+                    *gi += ci as f64;
+                }
+            }
+            continue;
+        }
+        let (dx, dy) = layout.offsets[t];
+        let (x0, x1, y0, y1) = anchor_range(dx, dy, w, h);
+        let shift = dy as isize * w as isize + dx as isize;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let p = y * w + x;
+                let q = (p as isize + shift) as usize;
+                factor_gradient(layout, t, maps, mu, lambda, p, q, &mut contrib);
+                let base = lv[p] as usize * pd;
+                for (gi, &ci) in g[base..base + pd].iter_mut().zip(&contrib) {
+                    *gi += ci as f64;
+                }
+            }
+        }
+    }
+}
+
+/// The gradient contribution of one factor (anchored at p, second variable q) to its leaf.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn factor_gradient(
+    layout: &FactorLayout,
+    t: usize,
+    maps: &[Plane],
+    mu: &[f32],
+    lambda: &[f32],
+    p: usize,
+    q: usize,
+    out: &mut [f32],
+) {
+    let bd = layout.basis_dim(t);
+    if t == 0 {
+        let lp = lambda[p];
+        for k in 0..bd {
+            out[k] = lp * basis_unary(maps, k, p);
+        }
+        out[bd] = -lp * mu[p];
+    } else {
+        let (lp, lq) = (lambda[p], lambda[q]);
+        for k in 0..bd {
+            let b = basis_pair(maps, k, p, q);
+            out[k] = lp * b;
+            out[bd + k] = lq * b;
+        }
+        out[2 * bd] = -lp * mu[p];
+        out[2 * bd + 1] = -(lp * mu[q] + lq * mu[p]);
+        out[2 * bd + 2] = -lq * mu[q];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn connectivity_five_has_the_spec_offsets() {
+        let l = FactorLayout::new(5, 0);
+        assert_eq!(l.types(), 13);
+        assert_eq!(l.offsets[1], (-2, -2));
+        assert_eq!(l.offsets[12], (-1, 0));
+        assert_eq!(FactorLayout::new(3, 0).types(), 5);
+        assert_eq!(FactorLayout::new(7, 0).types(), 25);
+        assert_eq!(FactorLayout::new(1, 0).types(), 1);
+    }
+
+    #[test]
+    fn projection_clamps_eigenvalues_and_keeps_inner_ones() {
+        for &(a, c, e) in &[
+            (1.0f32, -1.0f32, 1.0f32),
+            (5e3, 0.0, -2.0),
+            (0.3, 0.1, 0.7),
+            (-1.0, 3.0, 2.0),
+        ] {
+            let (a2, c2, e2) = project_2x2(a, c, e, 1e-3, 1e3);
+            let ev = leaf_eigenvalues(&[a2, c2, e2], false);
+            let slack = 2.4e-7 * (a2.abs() + c2.abs() + e2.abs()) as f64;
+            assert!(ev[0] >= 1e-3 - slack && ev[1] <= 1e3 + slack, "{ev:?}");
+        }
+        let (a2, c2, e2) = project_2x2(0.3, 0.1, 0.7, 1e-3, 1e3);
+        assert!((a2 - 0.3).abs() < 1e-6 && (c2 - 0.1).abs() < 1e-6 && (e2 - 0.7).abs() < 1e-6);
+    }
+
+    #[test]
+    fn stencil_matches_dense_quadratic_form() {
+        // A x computed by the stencil equals the gradient of Σ ½ x_Fᵀ Q x_F.
+        let layout = FactorLayout::new(5, 1);
+        let (w, h) = (6, 5);
+        let n = w * h;
+        let maps = vec![Plane::from_fn(w, h, |x, y| (x * 3 + y) as f32 * 0.1)];
+        let leaves: Vec<Vec<u32>> = (0..layout.types()).map(|_| vec![0; n]).collect();
+        let params: Vec<Vec<f32>> = (0..layout.types())
+            .map(|t| {
+                let mut p: Vec<f32> = (0..layout.param_dim(t))
+                    .map(|i| 0.1 * (i + t) as f32)
+                    .collect();
+                project_leaf(&mut p, t == 0, 1e-3, 1e3);
+                p
+            })
+            .collect();
+        let inputs = FactorInputs {
+            width: w,
+            height: h,
+            basis_maps: &maps,
+            leaves: &leaves,
+        };
+        let sys = assemble(&layout, &inputs, &params);
+        let x: Vec<f32> = (0..n).map(|i| ((i * 7) % 5) as f32 - 2.0).collect();
+        let mut ax = vec![0.0; n];
+        sys.apply(&x, &mut ax);
+        let mut dense = vec![0.0f32; n];
+        for p in 0..n {
+            dense[p] += params[0][layout.basis_dim(0)] * x[p];
+        }
+        for t in 1..layout.types() {
+            let (dx, dy) = layout.offsets[t];
+            let bd = layout.basis_dim(t);
+            let (a, c, e) = (
+                params[t][2 * bd],
+                params[t][2 * bd + 1],
+                params[t][2 * bd + 2],
+            );
+            for y in 0..h as i32 {
+                for xx in 0..w as i32 {
+                    let (qx, qy) = (xx + dx, y + dy);
+                    if qx < 0 || qy < 0 || qx >= w as i32 || qy >= h as i32 {
+                        continue;
+                    }
+                    let p = (y as usize) * w + xx as usize;
+                    let q = qy as usize * w + qx as usize;
+                    dense[p] += a * x[p] + c * x[q];
+                    dense[q] += c * x[p] + e * x[q];
+                }
+            }
+        }
+        for i in 0..n {
+            assert!(
+                (dense[i] - ax[i]).abs() < 1e-4,
+                "{i}: {} vs {}",
+                dense[i],
+                ax[i]
+            );
+        }
+    }
+}

@@ -1,0 +1,383 @@
+//! Training a stacked RTF (SPEC §5): per stage, trees grown one level per round for every
+//! factor type, leaves optimised by projected L-BFGS on the loss-specific MSE before every
+//! growth, the depth picked on a validation split; stages chained by k-fold cross-fitting so
+//! no stage learns from predictions on its own training images.
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::config::RtfConfig;
+use super::data::{basis_map_count, stage_inputs, BaseInputs, StageInputs};
+use super::factors::{project_leaf, FactorLayout};
+use super::lbfgs;
+use super::objective::{evaluate, ImageState};
+use super::split::{apply_splits, best_splits, mix, SplitSettings};
+use super::tree::Tree;
+use super::{Model, Stage};
+use crate::error::{DmeError, Result};
+use crate::plane::Plane;
+
+/// One training (or validation) image: its precomputed inputs and ground truth.
+#[derive(Clone, Debug)]
+pub struct TrainSample {
+    pub id: String,
+    pub base: BaseInputs,
+    pub ground_truth: Plane,
+}
+
+/// Reported after every round (for a progress bar).
+#[derive(Clone, Debug)]
+pub struct TrainEvent {
+    pub stage: usize,
+    /// `Some(f)` while training the cross-fitting model that leaves out fold f.
+    pub fold: Option<usize>,
+    pub round: usize,
+    pub rounds: usize,
+    pub train_loss: f64,
+    pub val_loss: Option<f64>,
+    pub leaves: usize,
+    pub cg_max_iterations: usize,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RoundRecord {
+    pub round: usize,
+    pub train_loss: f64,
+    pub val_loss: Option<f64>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageReport {
+    pub history: Vec<RoundRecord>,
+    /// Tree depth kept (the validation optimum).
+    pub depth_used: usize,
+    pub train_loss: f64,
+    pub val_loss: Option<f64>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainReport {
+    pub stages: Vec<StageReport>,
+    pub train_images: usize,
+    pub val_images: usize,
+    pub train_pixels: usize,
+}
+
+/// Train a stacked RTF on `train`, choosing tree depths on `val` (may be empty: then the
+/// deepest trees are kept).
+pub fn train(
+    cfg: &RtfConfig,
+    train: &[TrainSample],
+    val: &[TrainSample],
+    progress: &mut dyn FnMut(&TrainEvent),
+) -> Result<(Model, TrainReport)> {
+    cfg.validate()?;
+    if train.is_empty() {
+        return Err(DmeError::Config("training needs at least one image".into()));
+    }
+    for s in train.iter().chain(val) {
+        check_sample(cfg, s)?;
+    }
+    let mut prev_train: Vec<Option<Plane>> = vec![None; train.len()];
+    let mut prev_val: Vec<Option<Plane>> = vec![None; val.len()];
+    let mut stages = Vec::new();
+    let mut report = TrainReport {
+        train_images: train.len(),
+        val_images: val.len(),
+        train_pixels: train.iter().map(|s| s.ground_truth.len()).sum(),
+        ..TrainReport::default()
+    };
+    let folds = cfg.train.folds;
+    for m in 0..cfg.stages {
+        let tr: Vec<(StageInputs, Vec<f32>)> = train
+            .iter()
+            .zip(&prev_train)
+            .map(|(s, p)| {
+                (
+                    stage_inputs(&s.base, p.as_ref(), cfg),
+                    s.ground_truth.data.clone(),
+                )
+            })
+            .collect();
+        let va: Vec<(StageInputs, Vec<f32>)> = val
+            .iter()
+            .zip(&prev_val)
+            .map(|(s, p)| {
+                (
+                    stage_inputs(&s.base, p.as_ref(), cfg),
+                    s.ground_truth.data.clone(),
+                )
+            })
+            .collect();
+        let (stage, rep) = train_stage(cfg, m, None, tr.clone(), va.clone(), progress);
+        if m + 1 < cfg.stages {
+            if folds >= 2 && train.len() >= 2 * folds {
+                for f in 0..folds {
+                    let inside: Vec<_> = tr
+                        .iter()
+                        .enumerate()
+                        .filter(|(i, _)| i % folds != f)
+                        .map(|(_, x)| x.clone())
+                        .collect();
+                    let (fold_stage, _) =
+                        train_stage(cfg, m, Some(f), inside, va.clone(), progress);
+                    let preds: Vec<(usize, Plane)> = tr
+                        .par_iter()
+                        .enumerate()
+                        .filter(|(i, _)| i % folds == f)
+                        .map(|(i, (inp, _))| (i, fold_stage.predict(cfg, m, inp).0))
+                        .collect();
+                    for (i, p) in preds {
+                        prev_train[i] = Some(p);
+                    }
+                }
+            } else {
+                // Warned about in SPEC §5: in-sample predictions make later stages overfit.
+                prev_train = tr
+                    .par_iter()
+                    .map(|(inp, _)| Some(stage.predict(cfg, m, inp).0))
+                    .collect();
+            }
+            prev_val = va
+                .par_iter()
+                .map(|(inp, _)| Some(stage.predict(cfg, m, inp).0))
+                .collect();
+        }
+        stages.push(stage);
+        report.stages.push(rep);
+    }
+    Ok((
+        Model {
+            config: cfg.clone(),
+            stages,
+        },
+        report,
+    ))
+}
+
+fn check_sample(cfg: &RtfConfig, s: &TrainSample) -> Result<()> {
+    let (w, h) = (s.ground_truth.width, s.ground_truth.height);
+    let bad = |m: String| Err(DmeError::Config(format!("training image '{}': {m}", s.id)));
+    if s.base.radii.len() != cfg.likelihood.k {
+        return bad(format!(
+            "{} feature channels, the configuration has K = {}",
+            s.base.radii.len(),
+            cfg.likelihood.k
+        ));
+    }
+    if cfg.channels.rel_loglik && s.base.rel_loglik.len() != cfg.likelihood.k {
+        return bad("relative log-likelihood channels missing".into());
+    }
+    if cfg.channels.local_stats && s.base.stats.len() != 2 {
+        return bad("local statistics missing".into());
+    }
+    if cfg.basis == super::BasisKind::Edge && s.base.edge.len() != 3 {
+        return bad("edge basis maps missing".into());
+    }
+    let all = s
+        .base
+        .radii
+        .iter()
+        .chain(&s.base.rel_loglik)
+        .chain(&s.base.stats)
+        .chain(&s.base.edge);
+    if w < 2 || h < 2 || all.clone().any(|p| p.width != w || p.height != h) {
+        return bad(format!("inputs do not match the {w}×{h} ground truth"));
+    }
+    if s.ground_truth.data.iter().any(|v| !v.is_finite()) {
+        return bad("non-finite ground truth".into());
+    }
+    Ok(())
+}
+
+fn flatten(trees: &[Tree]) -> Vec<f64> {
+    trees
+        .iter()
+        .flat_map(|t| t.params.iter().map(|&v| v as f64))
+        .collect()
+}
+
+fn unflatten(x: &[f64], trees: &[Tree]) -> Vec<Vec<f32>> {
+    let mut pos = 0;
+    trees
+        .iter()
+        .map(|t| {
+            let n = t.params.len();
+            let v = x[pos..pos + n].iter().map(|&v| v as f32).collect();
+            pos += n;
+            v
+        })
+        .collect()
+}
+
+fn project_all(x: &mut [f64], trees: &[Tree], lo: f32, hi: f32) {
+    let mut pos = 0;
+    for (t, tree) in trees.iter().enumerate() {
+        let pd = tree.param_dim;
+        for _ in 0..tree.leaves() {
+            let mut leaf: Vec<f32> = x[pos..pos + pd].iter().map(|&v| v as f32).collect();
+            project_leaf(&mut leaf, t == 0, lo, hi);
+            for (xi, v) in x[pos..pos + pd].iter_mut().zip(leaf) {
+                *xi = v as f64;
+            }
+            pos += pd;
+        }
+    }
+}
+
+/// Optimise all leaf parameters of `trees` on `images` (warm-started projected L-BFGS).
+fn optimise_leaves(
+    cfg: &RtfConfig,
+    layout: &FactorLayout,
+    trees: &mut [Tree],
+    images: &mut [ImageState],
+    iterations: usize,
+) {
+    let mut x = flatten(trees);
+    let tol = cfg.train.cg_tolerance;
+    let maxit = cfg.cg_max_iterations;
+    let shape: Vec<Tree> = trees.to_vec();
+    lbfgs::minimize(
+        &mut x,
+        iterations,
+        cfg.train.lbfgs_memory,
+        |x| {
+            let params = unflatten(x, &shape);
+            let ev = evaluate(images, layout, &params, tol, maxit, true);
+            let g: Vec<f64> = ev.gradient.unwrap().into_iter().flatten().collect();
+            (ev.loss, g)
+        },
+        |x| project_all(x, &shape, cfg.lambda_min, cfg.lambda_max),
+    );
+    for (tree, p) in trees.iter_mut().zip(unflatten(&x, &shape)) {
+        tree.params = p;
+    }
+}
+
+/// Train one stage (or, with `fold`, one cross-fitting model of a stage).
+fn train_stage(
+    cfg: &RtfConfig,
+    stage: usize,
+    fold: Option<usize>,
+    train: Vec<(StageInputs, Vec<f32>)>,
+    val: Vec<(StageInputs, Vec<f32>)>,
+    progress: &mut dyn FnMut(&TrainEvent),
+) -> (Stage, StageReport) {
+    let layout = FactorLayout::new(cfg.connectivity, basis_map_count(cfg, stage));
+    let total: usize = train.iter().map(|(_, g)| g.len()).sum();
+    let mean = (train
+        .iter()
+        .flat_map(|(_, g)| g.iter())
+        .map(|&v| v as f64)
+        .sum::<f64>()
+        / total as f64) as f32;
+    let mut trees: Vec<Tree> = (0..layout.types())
+        .map(|t| {
+            let mut p = layout.initial_params(t, mean, cfg.lambda_min);
+            project_leaf(&mut p, t == 0, cfg.lambda_min, cfg.lambda_max);
+            Tree::new(p)
+        })
+        .collect();
+    let channels = train[0].0.channels.len();
+    let mut tr: Vec<ImageState> = train
+        .into_iter()
+        .map(|(i, g)| ImageState::new(i, g, &trees))
+        .collect();
+    let mut va: Vec<ImageState> = val
+        .into_iter()
+        .map(|(i, g)| ImageState::new(i, g, &trees))
+        .collect();
+    let depth = cfg.train.depth;
+    let tol = cfg.cg_tolerance;
+    let maxit = cfg.cg_max_iterations;
+    let mut report = StageReport::default();
+    let mut best: Option<(f64, Vec<Tree>, usize, f64)> = None;
+    let stage_seed =
+        mix(mix(cfg.train.seed) ^ (stage as u64) << 8 ^ fold.map_or(0, |f| f as u64 + 1));
+    for round in 0..=depth {
+        let iters = if round == depth {
+            cfg.train.lbfgs_final_iterations
+        } else {
+            cfg.train.lbfgs_iterations
+        };
+        optimise_leaves(cfg, &layout, &mut trees, &mut tr, iters);
+        let params: Vec<Vec<f32>> = trees.iter().map(|t| t.params.clone()).collect();
+        // A tight solve: the reported loss, and μ, λ for the split statistics.
+        let ev = evaluate(&mut tr, &layout, &params, tol, maxit, true);
+        let val_loss =
+            (!va.is_empty()).then(|| evaluate(&mut va, &layout, &params, tol, maxit, false).loss);
+        report.history.push(RoundRecord {
+            round,
+            train_loss: ev.loss,
+            val_loss,
+        });
+        progress(&TrainEvent {
+            stage,
+            fold,
+            round,
+            rounds: depth,
+            train_loss: ev.loss,
+            val_loss,
+            leaves: trees.iter().map(|t| t.leaves()).sum(),
+            cg_max_iterations: ev.cg_max_iterations,
+        });
+        let score = val_loss.unwrap_or(ev.loss);
+        if best.as_ref().is_none_or(|(b, ..)| score < *b) {
+            best = Some((score, trees.clone(), round, ev.loss));
+        }
+        if round == depth {
+            break;
+        }
+        let settings = SplitSettings {
+            seed: mix(stage_seed ^ round as u64),
+            candidates: cfg.train.candidates,
+            thresholds: cfg.train.thresholds,
+            min_samples_unary: cfg.train.min_samples_unary,
+            min_samples_pairwise: cfg.train.min_samples_pairwise,
+            sample_rate: cfg.train.split_sample_rate,
+            lambda_min: cfg.lambda_min,
+            lambda_max: cfg.lambda_max,
+            channels,
+        };
+        let splits: Vec<_> = (0..layout.types())
+            .into_par_iter()
+            .map(|t| best_splits(&tr, &layout, t, &trees[t], &settings))
+            .collect();
+        if splits.iter().all(|s| s.is_empty()) {
+            break;
+        }
+        for (t, s) in splits.iter().enumerate() {
+            apply_splits(&mut trees[t], t, s, &mut [&mut tr, &mut va]);
+        }
+    }
+    let (best_score, best_trees, best_round, best_train) = best.expect("at least one round");
+    let last_round = report.history.last().map_or(0, |r| r.round);
+    let mut chosen = (best_trees, best_score, best_train);
+    if best_round != last_round && !va.is_empty() {
+        // Polish the validation optimum with the final iteration budget; keep it if it helps.
+        let mut polished = chosen.0.clone();
+        for st in tr.iter_mut().chain(va.iter_mut()) {
+            st.leaves = polished
+                .iter()
+                .map(|t| t.leaf_map(&st.inputs.channels))
+                .collect();
+        }
+        optimise_leaves(
+            cfg,
+            &layout,
+            &mut polished,
+            &mut tr,
+            cfg.train.lbfgs_final_iterations,
+        );
+        let params: Vec<Vec<f32>> = polished.iter().map(|t| t.params.clone()).collect();
+        let v = evaluate(&mut va, &layout, &params, tol, maxit, false).loss;
+        if v < chosen.1 {
+            let t = evaluate(&mut tr, &layout, &params, tol, maxit, false).loss;
+            chosen = (polished, v, t);
+        }
+    }
+    report.depth_used = chosen.0.iter().map(|t| t.depth()).max().unwrap_or(0);
+    report.train_loss = chosen.2;
+    report.val_loss = (!va.is_empty()).then_some(chosen.1);
+    (Stage { trees: chosen.0 }, report)
+}
