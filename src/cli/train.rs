@@ -144,10 +144,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let val = ev
             .val_loss
             .map_or(String::new(), |v| format!(" val {v:.4}"));
-        bar.println(format!(
+        let line = format!(
             "{who} depth {}/{}: train {:.4}{val} ({} leaves, CG ≤ {} it)",
             ev.round, ev.rounds, ev.train_loss, ev.leaves, ev.cg_max_iterations
-        ));
+        );
+        // indicatif draws nothing when stderr is not a terminal: keep the log then.
+        if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
         bar.set_message(format!("{who} depth {}/{}", ev.round, ev.rounds));
     };
     let t0 = Instant::now();

@@ -270,6 +270,19 @@ pub fn cached_base_inputs(
     Ok(base)
 }
 
+/// Number of split-test channels of a stage (must match [`stage_inputs`]).
+pub fn channel_count(cfg: &RtfConfig, stage: usize) -> usize {
+    let k = cfg.likelihood.k;
+    k + if cfg.channels.rel_loglik { k - 1 } else { 0 }
+        + if cfg.channels.local_stats { 2 } else { 0 }
+        + if cfg.channels.basis_maps && cfg.basis == BasisKind::Edge {
+            3
+        } else {
+            0
+        }
+        + usize::from(stage > 0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -298,17 +311,4 @@ mod tests {
         assert!(s[1].data.iter().all(|&v| v > 0.3));
         assert!(s[0].get(4, 4) > -1.5 && s[0].get(4, 4) > local_stats(&flat, 5)[0].get(4, 4) + 3.0);
     }
-}
-
-/// Number of split-test channels of a stage (must match [`stage_inputs`]).
-pub fn channel_count(cfg: &RtfConfig, stage: usize) -> usize {
-    let k = cfg.likelihood.k;
-    k + if cfg.channels.rel_loglik { k - 1 } else { 0 }
-        + if cfg.channels.local_stats { 2 } else { 0 }
-        + if cfg.channels.basis_maps && cfg.basis == BasisKind::Edge {
-            3
-        } else {
-            0
-        }
-        + usize::from(stage > 0)
 }

@@ -3,6 +3,7 @@
 //!
 //! Leaf parameters of a unary type: `[w_0 … w_{B-1}, q]`; of a pairwise type (variables p and
 //! q = p + offset): `[w_p(0..B), w_q(0..B), a, c, e]` with Q = [[a, c], [c, e]].
+#![allow(clippy::needless_range_loop)] // index loops read like the stencil maths
 
 use crate::plane::Plane;
 
@@ -196,8 +197,8 @@ pub fn assemble(layout: &FactorLayout, inputs: &FactorInputs, params: &[Vec<f32>
             let leaf = &pr[inputs.leaves[0][p] as usize * pd..][..pd];
             diag[p] += leaf[bd];
             let mut s = leaf[0];
-            for k in 1..bd {
-                s += leaf[k] * basis_unary(maps, k, p);
+            for (j, map) in maps.iter().enumerate() {
+                s += leaf[1 + j] * map.data[p];
             }
             rhs[p] += s;
         }
@@ -209,6 +210,7 @@ pub fn assemble(layout: &FactorLayout, inputs: &FactorInputs, params: &[Vec<f32>
         let bd = layout.basis_dim(t);
         let pr = &params[t];
         let lv = &inputs.leaves[t];
+        let m = maps.len();
         let mut c = vec![0.0f32; n];
         let (x0, x1, y0, y1) = anchor_range(dx, dy, w, h);
         let shift = dy as isize * w as isize + dx as isize;
@@ -221,10 +223,10 @@ pub fn assemble(layout: &FactorLayout, inputs: &FactorInputs, params: &[Vec<f32>
                 c[p] = leaf[2 * bd + 1];
                 diag[q] += leaf[2 * bd + 2];
                 let (mut sp, mut sq) = (leaf[0], leaf[bd]);
-                for k in 1..bd {
-                    let b = basis_pair(maps, k, p, q);
-                    sp += leaf[k] * b;
-                    sq += leaf[bd + k] * b;
+                for (j, map) in maps.iter().enumerate() {
+                    let (mp, mq) = (map.data[p], map.data[q]);
+                    sp += leaf[1 + j] * mp + leaf[1 + m + j] * mq;
+                    sq += leaf[bd + 1 + j] * mp + leaf[bd + 1 + m + j] * mq;
                 }
                 rhs[p] += sp;
                 rhs[q] += sq;

@@ -114,7 +114,7 @@ pub fn decode(bytes: &[u8]) -> Result<Model, String> {
     let header: Header =
         serde_json::from_slice(json).map_err(|e| format!("invalid model header: {e}"))?;
     header.config.validate().map_err(|e| e.to_string())?;
-    if plen % 4 != 0 {
+    if !plen.is_multiple_of(4) {
         return Err("payload is not a whole number of f32".into());
     }
     let floats: Vec<f32> = payload

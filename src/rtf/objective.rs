@@ -75,7 +75,8 @@ pub fn evaluate(
 ) -> Evaluation {
     let total: usize = images.iter().map(|i| i.pixels()).sum();
     let inv_n = 1.0 / total.max(1) as f64;
-    let partials: Vec<(f64, Option<Vec<Vec<f64>>>, usize, usize)> = images
+    type Partial = (f64, Option<Vec<Vec<f64>>>, usize, usize);
+    let partials: Vec<Partial> = images
         .par_chunks_mut(CHUNK)
         .map(|chunk| {
             let mut grad: Option<Vec<Vec<f64>>> =

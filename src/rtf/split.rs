@@ -1,5 +1,6 @@
 //! Growing the trees: the gradient-norm split criterion of SPEC §5 on a pixel sub-sample,
 //! with random candidate tests and thresholds from the node's data, histogram-binned.
+#![allow(clippy::needless_range_loop)] // index loops read like the stencil maths
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -188,7 +189,7 @@ fn best_split_of_leaf(
             })
             .collect();
         ths.dedup();
-        if ths.len() < 1 || sub[0] == *sub.last().unwrap() {
+        if ths.is_empty() || sub[0] == *sub.last().unwrap() {
             continue;
         }
         hist[..(ths.len() + 1) * pd]

@@ -43,6 +43,51 @@ pub enum Node {
     },
 }
 
+/// A node flattened for fast evaluation at one image width.
+#[derive(Clone, Copy, Default)]
+struct FlatNode {
+    /// Leaf index, or `u32::MAX` for a split.
+    leaf: u32,
+    channel: u32,
+    off1: isize,
+    off2: isize,
+    o1: (i8, i8),
+    o2: (i8, i8),
+    diff: bool,
+    threshold: f32,
+    /// [right, left]: indexed by `value < threshold`.
+    children: [u32; 2],
+}
+
+/// Leaf of a border pixel: offsets clamped into the image.
+fn flat_leaf_clamped(
+    flat: &[FlatNode],
+    data: &[&[f32]],
+    w: usize,
+    h: usize,
+    x: usize,
+    y: usize,
+) -> u32 {
+    let at = |ch: &[f32], o: (i8, i8)| {
+        let xx = (x as isize + o.0 as isize).clamp(0, w as isize - 1) as usize;
+        let yy = (y as isize + o.1 as isize).clamp(0, h as isize - 1) as usize;
+        ch[yy * w + xx]
+    };
+    let mut i = 0usize;
+    loop {
+        let n = &flat[i];
+        if n.leaf != u32::MAX {
+            return n.leaf;
+        }
+        let ch = data[n.channel as usize];
+        let mut v = at(ch, n.o1);
+        if n.diff {
+            v -= at(ch, n.o2);
+        }
+        i = n.children[(v < n.threshold) as usize] as usize;
+    }
+}
+
 /// One factor type's tree and its leaf parameters (leaves × param_dim, row-major).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Tree {
@@ -94,15 +139,77 @@ impl Tree {
         }
     }
 
-    /// Leaf index of every pixel.
+    /// Leaf index of every pixel. Hot at inference (13 trees × stages × pixels): nodes are
+    /// flattened with offsets linearised for this width, interior pixels skip the border
+    /// clamp, the child is picked without a branch, and rows run in parallel.
     pub fn leaf_map(&self, channels: &[Plane]) -> Vec<u32> {
+        use rayon::prelude::*;
         let (w, h) = (channels[0].width, channels[0].height);
-        let mut out = Vec::with_capacity(w * h);
-        for y in 0..h {
-            for x in 0..w {
-                out.push(self.leaf_at(channels, x, y));
-            }
-        }
+        let flat: Vec<FlatNode> = self
+            .nodes
+            .iter()
+            .map(|n| match n {
+                Node::Leaf(l) => FlatNode {
+                    leaf: *l,
+                    ..FlatNode::default()
+                },
+                Node::Split { test, left, right } => FlatNode {
+                    leaf: u32::MAX,
+                    channel: test.channel as u32,
+                    off1: test.o1.1 as isize * w as isize + test.o1.0 as isize,
+                    off2: test
+                        .o2
+                        .map_or(0, |o| o.1 as isize * w as isize + o.0 as isize),
+                    o1: test.o1,
+                    o2: test.o2.unwrap_or((0, 0)),
+                    diff: test.o2.is_some(),
+                    threshold: test.threshold,
+                    children: [*right, *left],
+                },
+            })
+            .collect();
+        let data: Vec<&[f32]> = channels.iter().map(|c| c.data.as_slice()).collect();
+        let mut out = vec![0u32; w * h];
+        const M: usize = 10; // the largest split offset
+        out.par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(y, row)| {
+                if y >= M && y + M < h && w > 2 * M {
+                    // Level-synchronous over the row's interior: independent pixels per pass let
+                    // the CPU overlap the channel loads of many traversals.
+                    let (x0, x1) = (M, w - M);
+                    let mut cur = vec![0u32; x1 - x0];
+                    let base = (y * w) as isize;
+                    let mut active = true;
+                    while active {
+                        active = false;
+                        for (k, c) in cur.iter_mut().enumerate() {
+                            let n = &flat[*c as usize];
+                            if n.leaf != u32::MAX {
+                                continue;
+                            }
+                            active = true;
+                            let p = base + (x0 + k) as isize;
+                            let ch = data[n.channel as usize];
+                            let mut v = ch[(p + n.off1) as usize];
+                            if n.diff {
+                                v -= ch[(p + n.off2) as usize];
+                            }
+                            *c = n.children[(v < n.threshold) as usize];
+                        }
+                    }
+                    for (o, c) in row[x0..x1].iter_mut().zip(&cur) {
+                        *o = flat[*c as usize].leaf;
+                    }
+                    for x in (0..x0).chain(x1..w) {
+                        row[x] = flat_leaf_clamped(&flat, &data, w, h, x, y);
+                    }
+                } else {
+                    for (x, o) in row.iter_mut().enumerate() {
+                        *o = flat_leaf_clamped(&flat, &data, w, h, x, y);
+                    }
+                }
+            });
         out
     }
 

@@ -1,0 +1,115 @@
+//! `dme train` end to end on a tiny dataset folder, and its errors on bad input.
+
+use std::path::Path;
+use std::process::Command;
+
+use dme::dataset::manifest::MANIFEST_VERSION;
+use dme::dataset::{Dataset, Entry, Manifest};
+use dme::Plane;
+
+fn dme() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_dme"))
+}
+
+/// Four 48×48 images of uniform blur (textured stripes) with their ground truth.
+fn tiny_dataset(dir: &Path) {
+    let mut entries = Vec::new();
+    for i in 0..4 {
+        let r = 1.0 + i as f32;
+        let img = Plane::from_fn(48, 48, |x, y| {
+            0.5 + 0.4 * (((x * (i + 2) + y) / 3) % 2) as f32 - 0.2
+        });
+        let id = format!("u{i}");
+        dme::imageio::write_grey_png(&dir.join(format!("{id}.png")), &img, 8).unwrap();
+        dme::imageio::write_exr(&dir.join(format!("{id}.exr")), &Plane::filled(48, 48, r)).unwrap();
+        entries.push(Entry {
+            id: id.clone(),
+            image: format!("{id}.png"),
+            ground_truth: format!("{id}.exr"),
+            kind: "uniform".into(),
+            split: "train".into(),
+            sharp: None,
+            noise_sigma: 0.0,
+        });
+    }
+    let manifest = Manifest {
+        version: MANIFEST_VERSION,
+        name: "tiny".into(),
+        generator: serde_json::Value::Null,
+        entries,
+    };
+    Dataset::write_manifest(dir, &manifest).unwrap();
+}
+
+#[test]
+fn train_writes_a_loadable_model_and_caches_features() {
+    let dir = tempfile::tempdir().unwrap();
+    tiny_dataset(dir.path());
+    let out = dir.path().join("tiny.rtf");
+    let o = dme()
+        .args([
+            "train",
+            "--preset",
+            "tiny",
+            "--depth",
+            "1",
+            "--seed",
+            "3",
+            "--dataset",
+        ])
+        .arg(dir.path())
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("depth 1/1"), "progress per round: {err}");
+    let model = dme::rtf::Model::load(&out).unwrap();
+    assert_eq!(model.config.train.seed, 3);
+    assert_eq!(model.config.train.depth, 1);
+    assert!(dir.path().join(".dme-cache").read_dir().unwrap().count() >= 4);
+}
+
+#[test]
+fn train_refuses_bad_input_without_partial_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("m.rtf");
+    let o = dme()
+        .args(["train", "--dataset"])
+        .arg(dir.path().join("missing"))
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("missing"));
+    assert!(!out.exists());
+
+    tiny_dataset(dir.path());
+    let o = dme()
+        .args([
+            "train",
+            "--preset",
+            "tiny",
+            "--connectivity",
+            "4",
+            "--dataset",
+        ])
+        .arg(dir.path())
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("connectivity 4"));
+    assert!(!out.exists());
+
+    let bad = dir.path().join("bad.rtf");
+    std::fs::write(&bad, b"DMERTF\r\n\x01\x00").unwrap();
+    let err = dme::rtf::Model::load(&bad).unwrap_err().to_string();
+    assert!(
+        err.contains("bad.rtf") && err.contains("truncated"),
+        "{err}"
+    );
+}
