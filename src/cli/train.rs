@@ -25,6 +25,10 @@ pub struct Args {
     /// Configuration preset: default (what ships), paper (the paper's settings), tiny (tests).
     #[arg(long, default_value = "default")]
     preset: Preset,
+    /// Full configuration as JSON (an `RtfConfig`; missing fields take the preset's defaults
+    /// of `default`); the other flags override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Linear basis: none (b = [1], RTF_K), feature ([1, f1]), edge (edge estimators).
     #[arg(long)]
     basis: Option<BasisKind>,
@@ -54,7 +58,14 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut cfg = args.preset.config();
+    let mut cfg = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?;
+            serde_json::from_str::<rtf::RtfConfig>(&text)
+                .with_context(|| format!("{}: invalid RTF configuration", p.display()))?
+        }
+        None => args.preset.config(),
+    };
     if let Some(b) = args.basis {
         cfg.basis = b;
         if b == BasisKind::One {
