@@ -177,3 +177,30 @@ fn same_seed_gives_identical_model_with_one_or_two_threads() {
         "a different seed should give a different model"
     );
 }
+
+#[test]
+fn embedded_rtf_model_decodes_and_predicts_a_valid_map() {
+    let model = Model::embedded(false).expect("the RTF_K model ships in the binary");
+    let k = model.config.likelihood.k;
+    let size = 16;
+    let base = BaseInputs {
+        radii: (0..k)
+            .map(|i| Plane::filled(size, size, 2.0 + i as f32 * 0.1))
+            .collect(),
+        rel_loglik: (0..k)
+            .map(|i| Plane::filled(size, size, -(i as f32)))
+            .collect(),
+        stats: vec![
+            Plane::filled(size, size, -3.0),
+            Plane::filled(size, size, 0.05),
+        ],
+        edge: Vec::new(),
+    };
+    let (map, stats) = model.predict_base(&base);
+    assert_eq!((map.width, map.height), (size, size));
+    assert!(map
+        .data
+        .iter()
+        .all(|v| v.is_finite() && (0.5..=6.0).contains(v)));
+    assert!(stats.iter().all(|s| s.relative_residual <= 1e-6));
+}

@@ -89,8 +89,10 @@ pub struct Model {
     pub stages: Vec<Stage>,
 }
 
+/// The shipped models (fixtures/models/README.md says how they were made). No edge-basis
+/// model yet: the edge estimators had not landed when the RTF_K model was trained.
 static EMBEDDED_FULL: Option<&[u8]> = None;
-static EMBEDDED_RTF: Option<&[u8]> = None;
+static EMBEDDED_RTF: Option<&[u8]> = Some(include_bytes!("../../fixtures/models/rtf.rtf"));
 
 impl Model {
     /// Read a model file; a corrupt, truncated or other-version file is a clear error.
