@@ -99,6 +99,11 @@ fn bench(c: &mut Criterion) {
     g.bench_function("inference 360x360 (3 stages, depth 10)", |b| {
         b.iter(|| model.predict_base(&base))
     });
+    if let Some(shipped) = Model::embedded(false) {
+        g.bench_function("inference 360x360 (shipped RTF_K model)", |b| {
+            b.iter(|| shipped.predict_base(&base))
+        });
+    }
     g.finish();
 }
 
