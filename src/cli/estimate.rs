@@ -20,9 +20,11 @@ pub struct Args {
     /// Output map (.exr, .png, .npy), or a directory when several inputs are given.
     #[arg(short, long)]
     output: PathBuf,
-    /// Method: ml (ML_2oris), ml1 (ML_1ori), rtf, full, zhuo-sim, variance-ratio, structure.
-    #[arg(short, long, default_value = "ml")]
-    method: Method,
+    /// Method: full (L2oris+RTF_K+Basis), rtf (L2oris+RTF_K), ml (ML_2oris), ml1 (ML_1ori),
+    /// zhuo-sim, variance-ratio, structure [default: the best method whose model ships: full,
+    /// else rtf].
+    #[arg(short, long)]
+    method: Option<Method>,
     /// Model file for the rtf/full methods (default: the model shipped inside dme).
     #[arg(long)]
     model: Option<PathBuf>,
@@ -56,20 +58,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         ..EstimateOptions::default()
     };
-    let model = load_model(args.method, args.model.as_deref())?;
+    let method = args.method.unwrap_or_else(default_method);
+    let model = load_model(method, args.model.as_deref())?;
     let batch = args.inputs.len() > 1 || args.output.is_dir();
     if !batch {
         return estimate_one(
             &args.inputs[0],
             &args.output,
             args.preview.as_deref(),
+            method,
             &args,
             &options,
             model.as_ref(),
         );
     }
     if args.preview.is_some() {
-        bail!("--preview takes one input; in batch mode previews are written as DIR/<name>-preview.png with --preview-all");
+        bail!("--preview takes one input, not a batch");
     }
     if !args.output.is_dir() {
         bail!(
@@ -84,7 +88,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "map".into());
         let out = args.output.join(format!("{stem}.{}", args.format));
-        match estimate_one(input, &out, None, &args, &options, model.as_ref()) {
+        match estimate_one(input, &out, None, method, &args, &options, model.as_ref()) {
             Ok(()) => eprintln!("{} → {}", input.display(), out.display()),
             Err(e) => {
                 failed += 1;
@@ -103,18 +107,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The default method: the full method when its model ships, else RTF_K, else ML_2oris.
+pub fn default_method() -> Method {
+    if dme::rtf::Model::embedded(true).is_some() {
+        Method::Full
+    } else if dme::rtf::Model::embedded(false).is_some() {
+        Method::Rtf
+    } else {
+        Method::Ml
+    }
+}
+
 fn load_model(method: Method, path: Option<&Path>) -> anyhow::Result<Option<dme::rtf::Model>> {
     if !method.needs_model() {
+        if let Some(p) = path {
+            bail!(
+                "{}: --model is only used by the rtf and full methods, not '{method}'",
+                p.display()
+            );
+        }
         return Ok(None);
     }
-    let _ = path;
-    bail!("method '{method}' needs a trained model, which this build does not have yet")
+    if let Some(p) = path {
+        return Ok(Some(dme::rtf::Model::load(p)?));
+    }
+    match dme::rtf::Model::embedded(method == Method::Full) {
+        Some(m) => Ok(Some(m)),
+        None => bail!(
+            "method '{method}' needs a model: this build ships none, give one with --model FILE"
+        ),
+    }
 }
 
 fn estimate_one(
     input: &Path,
     output: &Path,
     preview: Option<&Path>,
+    method: Method,
     args: &Args,
     options: &EstimateOptions,
     model: Option<&dme::rtf::Model>,
@@ -136,7 +165,7 @@ fn estimate_one(
     }
     let mut timings = Timings::default();
     let image = timings.time("load", || dme::imageio::load_luminance(input))?;
-    let map = dme::estimate(&image, args.method, options, model, &mut timings)
+    let map = dme::estimate(&image, method, options, model, &mut timings)
         .with_context(|| format!("{}", input.display()))?;
     timings.time("write", || dme::imageio::write_map(output, &map))?;
     if let Some(p) = preview {
