@@ -47,10 +47,10 @@ pub struct Args {
 /// How to get a map when none is given (shared with `dme detect`).
 #[derive(clap::Args)]
 pub struct Estimator {
-    /// Method that estimates the map when --map is not given: ml, ml1, rtf, full, zhuo-sim,
-    /// variance-ratio, structure.
-    #[arg(short, long, default_value = "ml")]
-    method: Method,
+    /// Method that estimates the map when --map is not given: full, rtf, ml, ml1, zhuo-sim,
+    /// variance-ratio, structure [default: as `dme estimate`].
+    #[arg(short, long)]
+    method: Option<Method>,
     /// Model file for the rtf/full methods (default: the model shipped inside dme).
     #[arg(long)]
     model: Option<PathBuf>,
@@ -129,14 +129,16 @@ pub(super) fn obtain_map(
         }
         return Ok(map);
     }
-    let model = if estimator.method.needs_model() {
+    let method = estimator
+        .method
+        .unwrap_or_else(super::estimate::default_method);
+    let model = if method.needs_model() {
         let model = match &estimator.model {
             Some(p) => dme::rtf::Model::load(p)?,
-            None => dme::rtf::Model::embedded(estimator.method == Method::Full).with_context(
+            None => dme::rtf::Model::embedded(method == Method::Full).with_context(
                 || {
                     format!(
-                        "method '{}' needs a trained model and none is built in: pass --model or --map",
-                        estimator.method
+                        "method '{method}' needs a trained model and none is built in: pass --model or --map"
                     )
                 },
             )?,
@@ -148,7 +150,7 @@ pub(super) fn obtain_map(
     let luminance = image.luminance();
     let map = dme::estimate(
         &luminance,
-        estimator.method,
+        method,
         &EstimateOptions::default(),
         model.as_ref(),
         timings,
