@@ -29,7 +29,8 @@ pub struct Args {
     /// of `default`); the other flags override it.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Linear basis: none (b = [1], RTF_K), feature ([1, f1]), edge (edge estimators).
+    /// Linear basis: none (b = [1], RTF_K), feature ([1, f1]), edge ([1, e1, e2, e3], the
+    /// paper's full method), feature-edge ([1, f1, e1, e2, e3]).
     #[arg(long)]
     basis: Option<BasisKind>,
     /// Stack depth D_S.

@@ -16,6 +16,16 @@ pub enum BasisKind {
     Feature,
     /// The edge-based estimators: unary [1, e1, e2, e3], pairwise [1, e(p)…, e(q)…].
     Edge,
+    /// Both: unary [1, f1, e1, e2, e3] (the feature keeps the data-efficiency of `Feature`, the
+    /// edge maps add the discontinuities; measured better than `Edge` alone).
+    FeatureEdge,
+}
+
+impl BasisKind {
+    /// Whether the basis needs the three edge-based maps.
+    pub fn uses_edges(self) -> bool {
+        matches!(self, BasisKind::Edge | BasisKind::FeatureEdge)
+    }
 }
 
 impl std::str::FromStr for BasisKind {
@@ -25,7 +35,10 @@ impl std::str::FromStr for BasisKind {
             "none" | "one" => Ok(BasisKind::One),
             "feature" => Ok(BasisKind::Feature),
             "edge" => Ok(BasisKind::Edge),
-            other => Err(format!("unknown basis '{other}' (none, feature or edge)")),
+            "feature-edge" => Ok(BasisKind::FeatureEdge),
+            other => Err(format!(
+                "unknown basis '{other}' (none, feature, edge or feature-edge)"
+            )),
         }
     }
 }

@@ -39,14 +39,8 @@ impl BaseInputs {
         } else {
             Vec::new()
         };
-        let edge = if cfg.basis == BasisKind::Edge {
-            timings.time("edge", || {
-                vec![
-                    crate::edge::zhuo_sim(image, &cfg.edge),
-                    crate::edge::variance_ratio(image, &cfg.edge),
-                    crate::edge::structure_guided(image, &cfg.edge),
-                ]
-            })
+        let edge = if cfg.basis.uses_edges() {
+            timings.time("edge", || crate::edge::all_bases(image, &cfg.edge).to_vec())
         } else {
             Vec::new()
         };
@@ -138,6 +132,7 @@ pub fn basis_map_count(cfg: &RtfConfig, stage: usize) -> usize {
         BasisKind::One => 0,
         BasisKind::Feature => 1,
         BasisKind::Edge => 3,
+        BasisKind::FeatureEdge => 4,
     };
     own + usize::from(cfg.basis_prev_stage && stage > 0 && cfg.basis != BasisKind::One)
 }
@@ -148,6 +143,10 @@ pub fn stage_inputs(base: &BaseInputs, prev: Option<&Plane>, cfg: &RtfConfig) ->
         BasisKind::One => Vec::new(),
         BasisKind::Feature => vec![base.radii[0].clone()],
         BasisKind::Edge => base.edge.clone(),
+        BasisKind::FeatureEdge => std::iter::once(&base.radii[0])
+            .chain(&base.edge)
+            .cloned()
+            .collect(),
     };
     if let Some(prev) = prev {
         if cfg.basis_prev_stage && cfg.basis != BasisKind::One {
@@ -222,7 +221,7 @@ pub fn cache_path(cache_dir: &Path, id: &str, cfg: &RtfConfig) -> std::path::Pat
     let key = serde_json::json!({
         "likelihood": cfg.likelihood,
         "edge": cfg.edge,
-        "basis": cfg.basis == BasisKind::Edge,
+        "basis": cfg.basis.uses_edges(),
         "stats": cfg.channels.local_stats,
         "window": cfg.channels.stats_window,
     });
@@ -275,7 +274,7 @@ pub fn channel_count(cfg: &RtfConfig, stage: usize) -> usize {
     let k = cfg.likelihood.k;
     k + if cfg.channels.rel_loglik { k - 1 } else { 0 }
         + if cfg.channels.local_stats { 2 } else { 0 }
-        + if cfg.channels.basis_maps && cfg.basis == BasisKind::Edge {
+        + if cfg.channels.basis_maps && cfg.basis.uses_edges() {
             3
         } else {
             0

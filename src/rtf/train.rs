@@ -171,7 +171,7 @@ fn check_sample(cfg: &RtfConfig, s: &TrainSample) -> Result<()> {
     if cfg.channels.local_stats && s.base.stats.len() != 2 {
         return bad("local statistics missing".into());
     }
-    if cfg.basis == super::BasisKind::Edge && s.base.edge.len() != 3 {
+    if cfg.basis.uses_edges() && s.base.edge.len() != 3 {
         return bad("edge basis maps missing".into());
     }
     let all = s
