@@ -20,9 +20,8 @@ pub struct Args {
     /// Output map (.exr, .png, .npy), or a directory when several inputs are given.
     #[arg(short, long)]
     output: PathBuf,
-    /// Method: full (L2oris+RTF_K+Basis), rtf (L2oris+RTF_K), ml (ML_2oris), ml1 (ML_1ori),
-    /// zhuo-sim, variance-ratio, structure [default: the best method whose model ships: full,
-    /// else rtf].
+    /// Method: rtf (L2oris+RTF_K), full (L2oris+RTF_K+Basis), ml (ML_2oris), ml1 (ML_1ori),
+    /// zhuo-sim, variance-ratio, structure [default: rtf, the best measured shipped model].
     #[arg(short, long)]
     method: Option<Method>,
     /// Model file for the rtf/full methods (default: the model shipped inside dme).
@@ -107,11 +106,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The default method: the full method when its model ships, else RTF_K, else ML_2oris.
+/// The default method: RTF_K with the shipped model (else ML_2oris). The shipped full model
+/// (edge basis) measured worse than RTF_K on the synthetic test split (MSE 0.398 vs 0.324,
+/// README), so it is selectable with `--method full` but not the default.
 pub fn default_method() -> Method {
-    if dme::rtf::Model::embedded(true).is_some() {
-        Method::Full
-    } else if dme::rtf::Model::embedded(false).is_some() {
+    if dme::rtf::Model::embedded(false).is_some() {
         Method::Rtf
     } else {
         Method::Ml

@@ -89,9 +89,9 @@ pub struct Model {
     pub stages: Vec<Stage>,
 }
 
-/// The shipped models (fixtures/models/README.md says how they were made). No edge-basis
-/// model yet: the edge estimators had not landed when the RTF_K model was trained.
-static EMBEDDED_FULL: Option<&[u8]> = None;
+/// The shipped models (fixtures/models/README.md says how they were made): RTF_K (`rtf`) and
+/// the full method with the edge-based basis (`full`).
+static EMBEDDED_FULL: Option<&[u8]> = Some(include_bytes!("../../fixtures/models/full.rtf"));
 static EMBEDDED_RTF: Option<&[u8]> = Some(include_bytes!("../../fixtures/models/rtf.rtf"));
 
 impl Model {
