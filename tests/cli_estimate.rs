@@ -298,3 +298,55 @@ fn readme_example_runs_on_the_bundled_photograph() {
     let top = map.crop(0, 0, 600, 40).mean();
     assert!(cup < top, "cup {cup} vs background {top}");
 }
+
+#[test]
+fn shipped_models_run_through_the_cli() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.png");
+    textured_rgb(48, 40).save(&input).unwrap();
+    for method in ["rtf", "full"] {
+        let out = dir.path().join(format!("{method}.npy"));
+        let o = run(&[
+            "estimate",
+            input.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--method",
+            method,
+        ]);
+        assert!(o.status.success(), "{method}: {}", stderr(&o));
+        let map = dme::imageio::read_map(&out).unwrap();
+        assert!(
+            map.data
+                .iter()
+                .all(|r| r.is_finite() && (0.5..=6.0).contains(r)),
+            "{method}"
+        );
+    }
+    // The default method is the shipped RTF_K: same map as --method rtf.
+    let out = dir.path().join("default.npy");
+    assert!(run(&[
+        "estimate",
+        input.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap()
+    ])
+    .status
+    .success());
+    let a = dme::imageio::read_map(&out).unwrap();
+    let b = dme::imageio::read_map(&dir.path().join("rtf.npy")).unwrap();
+    assert_eq!(a, b);
+    // --model with a method that takes none is refused.
+    let o = run(&[
+        "estimate",
+        input.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--method",
+        "ml",
+        "--model",
+        "x.rtf",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("x.rtf"), "{}", stderr(&o));
+}

@@ -290,19 +290,31 @@ fn eval_malformed_datasets_are_one_line_errors() {
 }
 
 #[test]
-fn eval_rtf_without_a_model_is_refused() {
-    if dme::rtf::Model::embedded(false).is_some() {
-        return; // a model is shipped: nothing to refuse
-    }
+fn eval_rtf_with_a_missing_or_corrupt_model_is_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let set = tmp.path().join("set");
     tiny_set(&set);
+    let missing = tmp.path().join("missing.rtf");
     let o = dme(&[
         "eval",
         "--dataset",
         set.to_str().unwrap(),
         "--methods",
         "rtf",
+        "--model-rtf",
+        missing.to_str().unwrap(),
     ]);
-    assert_one_line_error(&o, "needs a trained model");
+    assert_one_line_error(&o, "missing.rtf");
+    let corrupt = tmp.path().join("corrupt.rtf");
+    std::fs::write(&corrupt, b"DMERTF\r\n garbage").unwrap();
+    let o = dme(&[
+        "eval",
+        "--dataset",
+        set.to_str().unwrap(),
+        "--methods",
+        "full",
+        "--model-full",
+        corrupt.to_str().unwrap(),
+    ]);
+    assert_one_line_error(&o, "corrupt.rtf");
 }
