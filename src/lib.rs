@@ -15,6 +15,7 @@ pub mod dataset;
 pub mod edge;
 pub mod error;
 pub mod eval;
+pub mod font;
 pub mod imageio;
 pub mod likelihood;
 pub mod pipeline;

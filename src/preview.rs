@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use crate::error::Result;
+use crate::font::glyph;
 use crate::plane::Plane;
 
 /// Viridis (perceptually uniform) control points, evenly spaced on [0, 1].
@@ -34,28 +35,6 @@ pub fn viridis(t: f32) -> [f32; 3] {
         a[1] + f * (b[1] - a[1]),
         a[2] + f * (b[2] - a[2]),
     ]
-}
-
-/// 3×5 bitmap digits (and '.'), one row per u8 with the 3 low bits used.
-fn glyph(c: char) -> [u8; 5] {
-    match c {
-        '0' => [7, 5, 5, 5, 7],
-        '1' => [2, 6, 2, 2, 7],
-        '2' => [7, 1, 7, 4, 7],
-        '3' => [7, 1, 7, 1, 7],
-        '4' => [5, 5, 7, 1, 1],
-        '5' => [7, 4, 7, 1, 7],
-        '6' => [7, 4, 7, 5, 7],
-        '7' => [7, 1, 1, 1, 1],
-        '8' => [7, 5, 7, 5, 7],
-        '9' => [7, 5, 7, 1, 7],
-        '.' => [0, 0, 0, 0, 2],
-        'p' => [6, 5, 6, 4, 4],
-        'x' => [0, 5, 2, 5, 0],
-        'r' => [0, 6, 4, 4, 4],
-        '=' => [0, 7, 0, 7, 0],
-        _ => [0; 5],
-    }
 }
 
 fn draw_text(
