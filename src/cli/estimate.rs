@@ -3,7 +3,6 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use dme::likelihood::LikelihoodConfig;
 use dme::{EstimateOptions, Method, Timings};
 
 #[derive(clap::Args)]
@@ -36,27 +35,12 @@ pub struct Args {
     /// Output extension in batch mode (exr, png, npy).
     #[arg(long, default_value = "exr")]
     format: String,
-    /// Likelihood window size N (ML methods).
-    #[arg(long, default_value_t = 41)]
-    window: usize,
-    /// Radius grid step of the likelihood (ML methods).
-    #[arg(long, default_value_t = 0.1)]
-    r_step: f32,
-    /// Noise σ on [0, 1] intensities (default: estimated from the image).
-    #[arg(long)]
-    noise_sigma: Option<f32>,
+    #[command(flatten)]
+    likelihood: super::LikelihoodArgs,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let options = EstimateOptions {
-        likelihood: LikelihoodConfig {
-            window: args.window,
-            r_step: args.r_step,
-            noise_sigma: args.noise_sigma,
-            ..LikelihoodConfig::default()
-        },
-        ..EstimateOptions::default()
-    };
+    let options = args.likelihood.options();
     let method = args.method.unwrap_or_else(default_method);
     let model = load_model(method, args.model.as_deref())?;
     let batch = args.inputs.len() > 1 || args.output.is_dir();

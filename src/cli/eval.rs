@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use dme::dataset::Dataset;
 use dme::eval::{evaluate, kind_table, per_image_table, summary_table, EvalReport, Models};
-use dme::likelihood::LikelihoodConfig;
 use dme::rtf::Model;
 use dme::{EstimateOptions, Method};
 
@@ -43,15 +42,8 @@ pub struct Args {
     /// Model for the full method (default: the model shipped inside dme).
     #[arg(long)]
     model_full: Option<PathBuf>,
-    /// Likelihood window size N (ML methods).
-    #[arg(long, default_value_t = 41)]
-    window: usize,
-    /// Radius grid step of the likelihood (ML methods).
-    #[arg(long, default_value_t = 0.1)]
-    r_step: f32,
-    /// Noise σ on [0, 1] intensities (default: estimated from each image).
-    #[arg(long)]
-    noise_sigma: Option<f32>,
+    #[command(flatten)]
+    likelihood: super::LikelihoodArgs,
     /// Evaluate on the realistic set (the bundled one, built and cached on first use, or
     /// --dataset): both its clean and noisy versions unless --clean or --noisy.
     #[arg(long)]
@@ -92,15 +84,7 @@ fn parse_method_list(s: &str) -> Result<MethodList, String> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let options = EstimateOptions {
-        likelihood: LikelihoodConfig {
-            window: args.window,
-            r_step: args.r_step,
-            noise_sigma: args.noise_sigma,
-            ..LikelihoodConfig::default()
-        },
-        ..EstimateOptions::default()
-    };
+    let options = args.likelihood.options();
     if let Some(json) = &args.json {
         // Fail before the (long) evaluation, not after it.
         let parent = json.parent().filter(|p| !p.as_os_str().is_empty());

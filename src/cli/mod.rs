@@ -70,3 +70,31 @@ pub fn parse_methods(s: &str) -> Result<Vec<dme::Method>, String> {
         .map(|p| p.parse())
         .collect()
 }
+
+/// The likelihood settings the ML methods take from the command line (`estimate`, `eval`).
+#[derive(clap::Args)]
+pub struct LikelihoodArgs {
+    /// Likelihood window size N (ML methods; a model carries its own).
+    #[arg(long, default_value_t = 41)]
+    window: usize,
+    /// Radius grid step of the likelihood (ML methods).
+    #[arg(long, default_value_t = 0.1)]
+    r_step: f32,
+    /// Noise σ on [0, 1] intensities (default: estimated from each image).
+    #[arg(long)]
+    noise_sigma: Option<f32>,
+}
+
+impl LikelihoodArgs {
+    pub fn options(&self) -> dme::EstimateOptions {
+        dme::EstimateOptions {
+            likelihood: dme::likelihood::LikelihoodConfig {
+                window: self.window,
+                r_step: self.r_step,
+                noise_sigma: self.noise_sigma,
+                ..Default::default()
+            },
+            ..Default::default()
+        }
+    }
+}

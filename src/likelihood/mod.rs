@@ -224,18 +224,19 @@ pub fn compute_feature_banded(
                     || RowScratch::new(w, &plans, radii.len()),
                     |scratch, r| {
                         let mut out = RowFeature::new(w, k);
+                        #[cfg(target_arch = "x86_64")]
                         if use_fma {
                             // SAFETY: the CPU supports AVX2 and FMA (checked at run time).
                             unsafe {
                                 row_feature_fma(
                                     &passes, &plans, &tables, &radii, fp, r, scratch, &mut out,
                                 )
-                            }
-                        } else {
-                            row_feature::<false>(
-                                &passes, &plans, &tables, &radii, fp, r, scratch, &mut out,
-                            )
+                            };
+                            return out;
                         }
+                        row_feature::<false>(
+                            &passes, &plans, &tables, &radii, fp, r, scratch, &mut out,
+                        );
                         out
                     },
                 )
@@ -330,21 +331,6 @@ unsafe fn row_feature_fma(
     out: &mut RowFeature,
 ) {
     row_feature::<true>(passes, plans, tables, radii, fp, r, scratch, out)
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-#[allow(clippy::too_many_arguments)]
-unsafe fn row_feature_fma(
-    passes: &[BandPass],
-    plans: &[SubsetPlan],
-    tables: &[SubsetTables],
-    radii: &[f32],
-    fp: FixedPoint,
-    r: usize,
-    scratch: &mut RowScratch,
-    out: &mut RowFeature,
-) {
-    row_feature::<false>(passes, plans, tables, radii, fp, r, scratch, out)
 }
 
 /// The feature of band-local row `r`: responses of every filter, then the curve and its maxima
