@@ -23,6 +23,7 @@ pub mod plane;
 pub mod preview;
 pub mod psf;
 pub mod rtf;
+pub mod tiling;
 pub mod timings;
 
 pub use error::{DmeError, Result};

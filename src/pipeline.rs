@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{DmeError, Result};
 use crate::likelihood::{self, LikelihoodConfig};
 use crate::plane::Plane;
+use crate::tiling;
 use crate::timings::Timings;
 
 /// Every method variant the CLI can run and `dme eval` can compare (paper Tables 5–7).
@@ -101,8 +102,52 @@ pub struct EstimateOptions {
 }
 
 /// Estimate the defocus map of a luminance image with `method`. `model` is required for the
-/// RTF methods (see [`crate::rtf::Model::embedded`] for the shipped ones).
+/// RTF methods (see [`crate::rtf::Model::embedded`] for the shipped ones). Photographs of
+/// more than [`tiling::TILE_ABOVE_PIXELS`] run the RTF and edge methods in overlapping tiles
+/// (bounded memory; see [`tiling`]); the ML methods stream by themselves and are never tiled.
 pub fn estimate(
+    image: &Plane,
+    method: Method,
+    options: &EstimateOptions,
+    model: Option<&crate::rtf::Model>,
+    timings: &mut Timings,
+) -> Result<Plane> {
+    let tiled =
+        image.len() > tiling::TILE_ABOVE_PIXELS && !matches!(method, Method::Ml | Method::Ml1);
+    if !tiled {
+        return estimate_whole(image, method, options, model, timings);
+    }
+    // Every tile must see the noise level of the whole photograph, not its own.
+    let fixed_noise = |cfg: &LikelihoodConfig, timings: &mut Timings| {
+        let mut cfg = cfg.clone();
+        if cfg.noise_sigma.is_none() {
+            cfg.noise_sigma = Some(timings.time("noise estimate", || {
+                likelihood::noise::estimate_noise_sigma(image)
+            }));
+        }
+        cfg
+    };
+    let tile_model = match model {
+        Some(m) if method.needs_model() => {
+            let mut m = m.clone();
+            m.config.likelihood = fixed_noise(&m.config.likelihood, timings);
+            Some(m)
+        }
+        _ => None,
+    };
+    tiling::estimate_tiled(image, tiling::TILE_CORE, tiling::TILE_MARGIN, |tile| {
+        estimate_whole(
+            tile,
+            method,
+            options,
+            tile_model.as_ref().or(model),
+            timings,
+        )
+    })
+}
+
+/// [`estimate`] on the whole image at once.
+fn estimate_whole(
     image: &Plane,
     method: Method,
     options: &EstimateOptions,

@@ -1,0 +1,146 @@
+//! Large photographs in overlapping tiles, so memory stays bounded whatever the image size.
+//!
+//! Why: the RTF holds a dozen channels, the leaf of every factor and the assembled system per
+//! pixel, and the edge propagation a 25-tap stencil and its multigrid hierarchy: held for a
+//! whole 24-megapixel photograph that is several GB. Each tile is the core plus a margin
+//! that is estimated and thrown away, so what a core pixel sees is what it would see in the
+//! whole image:
+//! * the likelihood feature depends on a 41-pixel window (half-width 20) and the image's noise
+//!   level — which is estimated once on the whole image and fixed for every tile;
+//! * the RTF's CRF is local (its systems are diagonally dominant; CG converges in a few
+//!   iterations), so the margin leaves its solution unchanged to well below the map's error
+//!   (tested in `tests/tiling.rs`).
+//! * DEPARTURE (edge-based maps only): the matting propagation is global — in a flat region the
+//!   map comes from far-away edges — and the Canny threshold is relative to the tile's largest
+//!   gradient, so on tiled images the edge maps are those of each tile plus its margin.
+//!
+//! Images up to [`TILE_ABOVE_PIXELS`] are never tiled (their results are exact).
+
+use crate::plane::Plane;
+
+/// Images with more pixels than this are tiled (1536², ~2.4 MP).
+pub const TILE_ABOVE_PIXELS: usize = 1536 * 1536;
+/// Side of a tile's core.
+pub const TILE_CORE: usize = 1024;
+/// Margin estimated around every core and discarded.
+pub const TILE_MARGIN: usize = 64;
+
+/// One tile: the rectangle to estimate (`outer`, core plus margin, clipped to the image) and
+/// where its core lies, in image and in tile coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Tile {
+    pub outer_x: usize,
+    pub outer_y: usize,
+    pub outer_w: usize,
+    pub outer_h: usize,
+    pub core_x: usize,
+    pub core_y: usize,
+    pub core_w: usize,
+    pub core_h: usize,
+}
+
+/// Tiles covering a `width × height` image: cores partition it, each outer rectangle is the
+/// core grown by `margin` on every side (clipped to the image).
+pub fn tiles(width: usize, height: usize, core: usize, margin: usize) -> Vec<Tile> {
+    assert!(core > 0);
+    let mut out = Vec::new();
+    for cy in (0..height).step_by(core) {
+        for cx in (0..width).step_by(core) {
+            let core_w = core.min(width - cx);
+            let core_h = core.min(height - cy);
+            let outer_x = cx.saturating_sub(margin);
+            let outer_y = cy.saturating_sub(margin);
+            let outer_w = (cx + core_w + margin).min(width) - outer_x;
+            let outer_h = (cy + core_h + margin).min(height) - outer_y;
+            out.push(Tile {
+                outer_x,
+                outer_y,
+                outer_w,
+                outer_h,
+                core_x: cx,
+                core_y: cy,
+                core_w,
+                core_h,
+            });
+        }
+    }
+    out
+}
+
+/// Run `estimate` on every tile of `image` in turn (each estimate is parallel inside; tiles in
+/// sequence keep one tile's working memory at a time) and assemble the cores.
+pub fn estimate_tiled<E>(
+    image: &Plane,
+    core: usize,
+    margin: usize,
+    mut estimate: impl FnMut(&Plane) -> Result<Plane, E>,
+) -> Result<Plane, E> {
+    let mut map = Plane::new(image.width, image.height);
+    for t in tiles(image.width, image.height, core, margin) {
+        let crop = image.crop(t.outer_x, t.outer_y, t.outer_w, t.outer_h);
+        let tile_map = estimate(&crop)?;
+        let inner = tile_map.crop(
+            t.core_x - t.outer_x,
+            t.core_y - t.outer_y,
+            t.core_w,
+            t.core_h,
+        );
+        map.paste(&inner, t.core_x, t.core_y);
+    }
+    Ok(map)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cores_partition_the_image_and_margins_stay_inside() {
+        for &(w, h) in &[(1, 1), (10, 7), (100, 100), (257, 129), (1000, 31)] {
+            let mut covered = vec![0u8; w * h];
+            for t in tiles(w, h, 64, 9) {
+                assert!(t.outer_x + t.outer_w <= w && t.outer_y + t.outer_h <= h);
+                assert!(t.outer_x <= t.core_x && t.core_x + t.core_w <= t.outer_x + t.outer_w);
+                assert!(t.outer_y <= t.core_y && t.core_y + t.core_h <= t.outer_y + t.outer_h);
+                // The margin is the full 9 pixels wherever the image allows it.
+                assert_eq!(t.core_x - t.outer_x, t.core_x.min(9));
+                for y in t.core_y..t.core_y + t.core_h {
+                    for x in t.core_x..t.core_x + t.core_w {
+                        covered[y * w + x] += 1;
+                    }
+                }
+            }
+            assert!(covered.iter().all(|&c| c == 1), "{w}x{h}");
+        }
+    }
+
+    #[test]
+    fn a_pointwise_estimate_is_reassembled_exactly() {
+        let img = Plane::from_fn(300, 170, |x, y| (x * 7 + y * 13) as f32);
+        let map = estimate_tiled(&img, 64, 5, |t| Ok::<_, ()>(t.map(|v| v * 2.0))).unwrap();
+        assert_eq!(map, img.map(|v| v * 2.0));
+    }
+
+    #[test]
+    fn a_local_filter_sees_the_same_neighbourhood_as_on_the_whole_image() {
+        // A 5×5 box mean (radius 2, mirror at the image border) tiled with margin 2 equals
+        // the untiled one: the margin is all a local estimate needs.
+        let img = Plane::from_fn(150, 90, |x, y| ((x * 31 + y * 17) % 23) as f32);
+        let boxed = |p: &Plane| {
+            Plane::from_fn(p.width, p.height, |x, y| {
+                let mut s = 0.0;
+                for dy in -2..=2isize {
+                    for dx in -2..=2isize {
+                        s += p.get_mirror(x as isize + dx, y as isize + dy);
+                    }
+                }
+                s / 25.0
+            })
+        };
+        let tiled = estimate_tiled(&img, 40, 2, |t| Ok::<_, ()>(boxed(t))).unwrap();
+        let whole = boxed(&img);
+        // Only where mirroring reaches the tile's (not the image's) border can they differ —
+        // never, since the margin covers the radius.
+        assert_eq!(tiled, whole);
+    }
+}

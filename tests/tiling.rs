@@ -1,0 +1,42 @@
+//! Tiled estimation (src/tiling.rs) against the whole image: the shipped RTF model run on
+//! overlapping tiles with the photograph's noise level gives the same map as one run, to far
+//! below the map's own error.
+
+mod util;
+
+use dme::plane::Plane;
+use dme::rtf::Model;
+use dme::tiling::{estimate_tiled, TILE_MARGIN};
+use dme::Timings;
+
+fn photograph() -> Plane {
+    let img = dme::imageio::load_luminance(&util::fixture("coffee.png")).unwrap();
+    img.crop(40, 20, 300, 260)
+}
+
+#[test]
+fn the_rtf_on_tiles_matches_the_whole_image() {
+    let img = photograph();
+    let mut model = Model::embedded(false).expect("shipped RTF model");
+    let sigma = dme::likelihood::noise::estimate_noise_sigma(&img);
+    model.config.likelihood.noise_sigma = Some(sigma);
+    let mut t = Timings::default();
+    let whole = model.estimate(&img, &mut t).unwrap();
+    // Small cores so that every pixel is near a tile border somewhere.
+    let tiled = estimate_tiled(&img, 100, TILE_MARGIN, |tile| {
+        model.estimate(tile, &mut Timings::default())
+    })
+    .unwrap();
+    let diffs: Vec<f32> = whole
+        .data
+        .iter()
+        .zip(&tiled.data)
+        .map(|(a, b)| (a - b).abs())
+        .collect();
+    let max = diffs.iter().cloned().fold(0f32, f32::max);
+    let mean = diffs.iter().sum::<f32>() / diffs.len() as f32;
+    assert!(
+        max < 1e-3 && mean < 1e-5,
+        "tiled vs whole: max {max}, mean {mean}"
+    );
+}
