@@ -11,6 +11,7 @@
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
 pub mod apps;
+pub mod blur;
 pub mod dataset;
 pub mod edge;
 pub mod error;

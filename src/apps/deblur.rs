@@ -10,7 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::blur::SpatialBlur;
+use crate::blur::SpatialBlur;
 use crate::error::{DmeError, Result};
 use crate::imageio::ColorImage;
 use crate::plane::Plane;

@@ -421,7 +421,7 @@ fn layout(lines: &[Vec<String>]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::apps::blur::SpatialBlur;
+    use crate::blur::SpatialBlur;
     use crate::dataset::Manifest;
     use crate::imageio::{write_color_png, write_exr};
 

@@ -1,16 +1,15 @@
 //! Applications of a defocus map (paper §5): non-blind spatially varying deblurring
-//! ([`deblur`], over the blur operator of [`blur`]) and defocus blur detection ([`detect`]),
+//! ([`deblur`], over the blur operator of [`crate::blur`]) and defocus blur detection ([`detect`]),
 //! their metrics ([`metrics`]), dataset evaluation ([`evaluation`], Tables 9–12) and the
 //! precision–recall figure ([`plot`]).
 
-pub mod blur;
 pub mod deblur;
 pub mod detect;
 pub mod evaluation;
 pub mod metrics;
 pub mod plot;
 
-pub use blur::SpatialBlur;
+pub use crate::blur::SpatialBlur;
 pub use deblur::{deblur_image, deblur_planes, DeblurConfig, DeblurStats};
 pub use detect::{detection_mask, threshold, truth_mask_from_map};
 pub use evaluation::{

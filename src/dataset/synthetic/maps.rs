@@ -6,7 +6,7 @@ use std::f32::consts::PI;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::blur::DiskBank;
+use crate::blur::{quantise_radius, MAX_RADIUS, MIN_RADIUS};
 use crate::plane::Plane;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -39,9 +39,9 @@ pub const MIN_REGION_GAP: f32 = 0.5;
 /// Smallest spread (max − min) of a gradual map, so it really varies.
 pub const MIN_GRADUAL_SPREAD: f32 = 1.0;
 
-/// A random map of `kind`, `size × size`, radii on the bank's grid within its range.
-pub fn random_map(kind: MapKind, size: usize, bank: &DiskBank, rng: &mut impl Rng) -> Plane {
-    let (lo, hi) = (bank.quantise(f32::MIN), bank.quantise(f32::MAX));
+/// A random map of `kind`, `size × size`, radii in [0.5, 6] on the blur's 0.05 grid.
+pub fn random_map(kind: MapKind, size: usize, rng: &mut impl Rng) -> Plane {
+    let (lo, hi) = (MIN_RADIUS as f32, MAX_RADIUS as f32);
     let map = match kind {
         MapKind::Uniform => Plane::filled(size, size, rng.random_range(lo..=hi)),
         MapKind::Piecewise => piecewise(size, lo, hi, rng),
@@ -53,7 +53,7 @@ pub fn random_map(kind: MapKind, size: usize, bank: &DiskBank, rng: &mut impl Rn
             }
         }
     };
-    map.map(|r| bank.quantise(r))
+    map.map(|r| quantise_radius(r) as f32)
 }
 
 /// Voronoi partition of 2–4 well-separated seeds, one radius per cell.
@@ -181,13 +181,12 @@ mod tests {
 
     #[test]
     fn maps_have_the_promised_structure() {
-        let bank = DiskBank::standard();
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         for _ in 0..12 {
-            let u = random_map(MapKind::Uniform, 48, bank, &mut rng);
+            let u = random_map(MapKind::Uniform, 48, &mut rng);
             assert_eq!(distinct(&u).len(), 1);
 
-            let p = random_map(MapKind::Piecewise, 48, bank, &mut rng);
+            let p = random_map(MapKind::Piecewise, 48, &mut rng);
             let vals = distinct(&p);
             assert!((2..=4).contains(&vals.len()), "{vals:?}");
             // Sharp: neighbours are equal or jump by at least the region gap, nothing between.
@@ -198,7 +197,7 @@ mod tests {
                 }
             }
 
-            let g = random_map(MapKind::Gradual, 48, bank, &mut rng);
+            let g = random_map(MapKind::Gradual, 48, &mut rng);
             let (lo, hi) = g.min_max();
             assert!(hi - lo >= MIN_GRADUAL_SPREAD - 0.05, "spread {}", hi - lo);
             assert!(max_neighbour_step(&g) <= 0.4, "not gradual");

@@ -1,6 +1,6 @@
 //! Synthetic dataset generator (SPEC §6, paper §4.1): sharp grey crops (photographs screened
 //! for sharpness, or procedural dead leaves), a ground-truth defocus map of one of three kinds,
-//! a per-pixel gather disk blur, optional white noise; written as a [`Dataset`] folder.
+//! a per-pixel gather disk blur ([`crate::blur`]), optional white noise; written as a [`Dataset`] folder.
 //!
 //! Layout written: `manifest.json`, `images/<id>.png` (blurred input, 16-bit grey PNG),
 //! `gt/<id>.exr` (radius map, the quantised radii the blur used), `sharp/<id>.png` (the
@@ -9,7 +9,6 @@
 //!
 //! [`Dataset`]: crate::dataset::Dataset
 
-pub mod blur;
 pub mod deadleaves;
 pub mod maps;
 pub mod sources;
@@ -21,11 +20,11 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
+use crate::blur::{gather_blur, MAX_RADIUS, MIN_RADIUS, RADIUS_STEP};
 use crate::dataset::manifest::{Dataset, Entry, Manifest, MANIFEST_VERSION};
 use crate::error::{DmeError, Result};
 use crate::plane::Plane;
 
-pub use blur::{gather_blur, DiskBank};
 pub use deadleaves::{dead_leaves, DeadLeavesConfig};
 pub use maps::{random_map, MapKind};
 pub use sources::{sharpness, ScreenConfig, SharpSources};
@@ -146,9 +145,8 @@ pub fn make_sample(
     };
     // Quantise the source as the PNG will store it, so sharp/<id>.png is exactly the blur input.
     let sharp = sharp.map(|v| (v.clamp(0.0, 1.0) * 65535.0).round() / 65535.0);
-    let bank = DiskBank::standard();
-    let truth = random_map(kind, opts.size, bank, &mut rng);
-    let mut blurred = gather_blur(&sharp, &truth, bank);
+    let truth = random_map(kind, opts.size, &mut rng);
+    let mut blurred = gather_blur(&sharp, &truth)?;
     if opts.noise_sigma > 0.0 {
         let normal = Normal::new(0.0f32, opts.noise_sigma)
             .map_err(|e| DmeError::Config(format!("noise sigma {}: {e}", opts.noise_sigma)))?;
@@ -254,9 +252,9 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
             "noise_sigma": tidy(opts.noise_sigma),
             "sources": source_name,
             "sources_too_small": sources.as_ref().map(|s| s.too_small),
-            "r_min": tidy(blur::R_MIN),
-            "r_max": tidy(blur::R_MAX),
-            "radius_quantum": tidy(blur::RADIUS_QUANTUM),
+            "r_min": tidy(MIN_RADIUS as f32),
+            "r_max": tidy(MAX_RADIUS as f32),
+            "radius_quantum": tidy(RADIUS_STEP as f32),
             "blur": "per-pixel gather disk (fspecial-equivalent), mirror padding",
             "images": "16-bit grey PNG",
             "screen": if opts.sources.is_some() { serde_json::to_value(&opts.screen).ok() } else { None },
@@ -329,7 +327,7 @@ mod tests {
         };
         let s = make_sample(0, MapKind::Uniform, &opts, None).unwrap();
         let r = s.truth.get(0, 0);
-        let again = gather_blur(&s.sharp, &Plane::filled(40, 40, r), DiskBank::standard());
+        let again = gather_blur(&s.sharp, &Plane::filled(40, 40, r)).unwrap();
         assert_eq!(again, s.blurred);
     }
 }

@@ -217,7 +217,7 @@ fn collect_images(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::synthetic::blur::{gather_blur, DiskBank};
+    use crate::blur::gather_blur;
 
     fn checker_texture(n: usize) -> Plane {
         Plane::from_fn(n, n, |x, y| {
@@ -235,7 +235,7 @@ mod tests {
             "{:?}",
             sharpness(&sharp, &cfg)
         );
-        let blurred = gather_blur(&sharp, &Plane::filled(64, 64, 2.5), DiskBank::standard());
+        let blurred = gather_blur(&sharp, &Plane::filled(64, 64, 2.5)).unwrap();
         assert!(
             !sharpness(&blurred, &cfg).passes(&cfg),
             "{:?}",

@@ -1,5 +1,7 @@
-//! The spatially varying disk blur B of a defocus map (per-pixel GATHER, the model the
-//! synthetic dataset blurs with, SPEC §6) and its exact adjoint Bᵀ (SCATTER).
+//! The spatially varying disk blur B of a defocus map (per-pixel GATHER, SPEC §6) and its
+//! exact adjoint Bᵀ (SCATTER): the synthetic dataset blurs with B ([`gather_blur`]), and
+//! deblurring ([`crate::apps::deblur`]) inverts it — one operator, so the deconvolution
+//! model is exactly the one the data was made with.
 //!
 //! `(Bx)[n] = Σ_d h_{r(n)}[d] · x[mirror(n + d)]`: every output pixel averages its input
 //! neighbourhood with the disk of *its own* radius (the disk is symmetric, so `n + d` and
@@ -27,6 +29,22 @@ pub const MAX_RADIUS: f64 = 6.0;
 pub fn quantise_radius(r: f32) -> f64 {
     let r = (r as f64).clamp(MIN_RADIUS, MAX_RADIUS);
     (r / RADIUS_STEP).round() * RADIUS_STEP
+}
+
+/// `B x`: blur `image` with the per-pixel disk radius of `map` (same size; radii rounded to
+/// the grid of [`quantise_radius`]), mirror extension at the borders.
+pub fn gather_blur(image: &Plane, map: &Plane) -> Result<Plane> {
+    if !image.same_size(map) {
+        return Err(DmeError::ImageSize {
+            width: image.width,
+            height: image.height,
+            message: format!(
+                "the defocus map is {}×{}: it must have the image's size",
+                map.width, map.height
+            ),
+        });
+    }
+    Ok(SpatialBlur::new(map)?.blur(image))
 }
 
 /// One row of a disk kernel with its zero corners cut off: taps `dx0 .. dx0 + len` of row `dy`.
@@ -448,16 +466,48 @@ mod tests {
     }
 
     #[test]
-    fn same_blur_as_the_synthetic_dataset() {
-        use crate::dataset::synthetic::blur::{gather_blur, DiskBank};
-        let mut rng = ChaCha8Rng::seed_from_u64(11);
-        let map = random_plane(31, 26, 0.5, 6.0, &mut rng);
-        let x = random_plane(31, 26, 0.0, 1.0, &mut rng);
-        let ours = SpatialBlur::new(&map).unwrap().blur(&x);
-        let theirs = gather_blur(&x, &map, DiskBank::standard());
-        for (a, b) in ours.data.iter().zip(&theirs.data) {
-            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+    fn radii_round_to_the_grid_of_111_kernels() {
+        assert_eq!(quantise_radius(0.51), 0.5);
+        assert_eq!(quantise_radius(2.024) as f32, 2.0);
+        assert_eq!(quantise_radius(2.026) as f32, 2.05);
+        assert_eq!(quantise_radius(9.0), 6.0);
+        assert_eq!(quantise_radius(0.0), 0.5);
+        let steps = ((MAX_RADIUS - MIN_RADIUS) / RADIUS_STEP).round() as usize + 1;
+        assert_eq!(steps, 111);
+    }
+
+    #[test]
+    fn each_pixel_uses_its_own_radius() {
+        // Left half sharp, right half blurred: the left half must equal the input exactly,
+        // the right half the plain convolution with r = 3 (mirror extension).
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let img = random_plane(30, 12, 0.0, 1.0, &mut rng);
+        let map = Plane::from_fn(30, 12, |x, _| if x < 15 { 0.5 } else { 3.0 });
+        let got = gather_blur(&img, &map).unwrap();
+        let k = psf::disk_kernel(3.0);
+        let half = k.half as isize;
+        for y in 0..12 {
+            for x in 0..30 {
+                let want = if x < 15 {
+                    img.get(x, y)
+                } else {
+                    let mut s = 0.0f32;
+                    for dy in -half..=half {
+                        for dx in -half..=half {
+                            s += k.at(dx, dy) * img.get_mirror(x as isize - dx, y as isize - dy);
+                        }
+                    }
+                    s
+                };
+                assert!((got.get(x, y) - want).abs() < 1e-5);
+            }
         }
+    }
+
+    #[test]
+    fn a_map_of_another_size_is_refused() {
+        let err = gather_blur(&Plane::new(8, 8), &Plane::filled(8, 7, 1.0)).unwrap_err();
+        assert!(err.to_string().contains("8×7"), "{err}");
     }
 
     #[test]
