@@ -95,17 +95,19 @@ pub struct TrainConfig {
     pub seed: u64,
 }
 
+/// The budget the shipped models were trained with (fixtures/models/README.md): reduced from
+/// SPEC's so that hundreds of images train in under an hour on a 2-core machine.
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
-            depth: 10,
-            candidates: 192,
-            thresholds: 64,
+            depth: 9,
+            candidates: 128,
+            thresholds: 32,
             min_samples_unary: 16,
             min_samples_pairwise: 64,
-            split_sample_rate: 0.08,
-            lbfgs_iterations: 12,
-            lbfgs_final_iterations: 40,
+            split_sample_rate: 0.03,
+            lbfgs_iterations: 4,
+            lbfgs_final_iterations: 15,
             lbfgs_memory: 10,
             cg_tolerance: 1e-4,
             folds: 2,
@@ -185,8 +187,21 @@ impl Preset {
             train: TrainConfig::default(),
         };
         match self {
-            Preset::Default => base,
+            // What ships: one stage — a stage with k-fold cross-fitting costs (1 + k) times one
+            // stage's training, and that time went to more training images — and the depth
+            // picked by validation, up to 9.
+            Preset::Default => RtfConfig { stages: 1, ..base },
+            // The paper's model (§4.1: D_S = 3, D_T = 10, K = 5 radii, b = [1]); the training
+            // budget (L-BFGS iterations, split candidates) is ours — the paper gives none — and
+            // sized so that 100 images train in about half an hour here.
             Preset::Paper => RtfConfig {
+                stages: 3,
+                train: TrainConfig {
+                    depth: 10,
+                    lbfgs_iterations: 2,
+                    lbfgs_final_iterations: 15,
+                    ..TrainConfig::default()
+                },
                 basis: BasisKind::One,
                 basis_prev_stage: false,
                 channels: ChannelConfig {
