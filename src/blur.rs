@@ -34,17 +34,23 @@ pub fn quantise_radius(r: f32) -> f64 {
 /// `B x`: blur `image` with the per-pixel disk radius of `map` (same size; radii rounded to
 /// the grid of [`quantise_radius`]), mirror extension at the borders.
 pub fn gather_blur(image: &Plane, map: &Plane) -> Result<Plane> {
-    if !image.same_size(map) {
-        return Err(DmeError::ImageSize {
-            width: image.width,
-            height: image.height,
-            message: format!(
-                "the defocus map is {}×{}: it must have the image's size",
-                map.width, map.height
-            ),
-        });
-    }
+    check_map_size(map, image)?;
     Ok(SpatialBlur::new(map)?.blur(image))
+}
+
+/// A defocus map must have its image's size.
+pub fn check_map_size(map: &Plane, image: &Plane) -> Result<()> {
+    if map.same_size(image) {
+        return Ok(());
+    }
+    Err(DmeError::ImageSize {
+        width: image.width,
+        height: image.height,
+        message: format!(
+            "the defocus map is {}×{}: it must have the image's size",
+            map.width, map.height
+        ),
+    })
 }
 
 /// One row of a disk kernel with its zero corners cut off: taps `dx0 .. dx0 + len` of row `dy`.
@@ -431,25 +437,32 @@ mod tests {
         }
     }
 
+    /// Plain 2-D convolution with mirror extension, written independently of the gather.
+    fn mirror_convolution(x: &Plane, r: f64) -> Plane {
+        let k = psf::disk_kernel(r);
+        let half = k.half as isize;
+        Plane::from_fn(x.width, x.height, |px, py| {
+            let mut s = 0.0f32;
+            for dy in -half..=half {
+                for dx in -half..=half {
+                    s += k.at(dx, dy) * x.get_mirror(px as isize - dx, py as isize - dy);
+                }
+            }
+            s
+        })
+    }
+
     #[test]
     fn uniform_map_matches_direct_mirror_convolution() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let x = random_plane(23, 17, 0.0, 1.0, &mut rng);
         let r = 2.35;
-        let b = SpatialBlur::new(&Plane::filled(23, 17, r)).unwrap();
-        let got = b.blur(&x);
-        let k = psf::disk_kernel(quantise_radius(r));
-        let half = k.half as isize;
-        for y in 0..17 {
-            for xx in 0..23 {
-                let mut want = 0.0f32;
-                for dy in -half..=half {
-                    for dx in -half..=half {
-                        want += k.at(dx, dy) * x.get_mirror(xx as isize - dx, y as isize - dy);
-                    }
-                }
-                assert!((got.get(xx, y) - want).abs() < 1e-5);
-            }
+        let got = SpatialBlur::new(&Plane::filled(23, 17, r))
+            .unwrap()
+            .blur(&x);
+        let want = mirror_convolution(&x, quantise_radius(r));
+        for (g, w) in got.data.iter().zip(&want.data) {
+            assert!((g - w).abs() < 1e-5);
         }
     }
 
@@ -484,20 +497,13 @@ mod tests {
         let img = random_plane(30, 12, 0.0, 1.0, &mut rng);
         let map = Plane::from_fn(30, 12, |x, _| if x < 15 { 0.5 } else { 3.0 });
         let got = gather_blur(&img, &map).unwrap();
-        let k = psf::disk_kernel(3.0);
-        let half = k.half as isize;
+        let blurred = mirror_convolution(&img, 3.0);
         for y in 0..12 {
             for x in 0..30 {
                 let want = if x < 15 {
                     img.get(x, y)
                 } else {
-                    let mut s = 0.0f32;
-                    for dy in -half..=half {
-                        for dx in -half..=half {
-                            s += k.at(dx, dy) * img.get_mirror(x as isize - dx, y as isize - dy);
-                        }
-                    }
-                    s
+                    blurred.get(x, y)
                 };
                 assert!((got.get(x, y) - want).abs() < 1e-5);
             }

@@ -10,7 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::blur::SpatialBlur;
+use crate::blur::{check_map_size, SpatialBlur};
 use crate::error::{DmeError, Result};
 use crate::imageio::ColorImage;
 use crate::plane::Plane;
@@ -103,16 +103,7 @@ pub fn deblur_planes(
             "deblurring takes 1 to 4 channels of one size".into(),
         ));
     }
-    if !map.same_size(first) {
-        return Err(DmeError::ImageSize {
-            width: first.width,
-            height: first.height,
-            message: format!(
-                "the defocus map is {}×{}: it must have the image's size",
-                map.width, map.height
-            ),
-        });
-    }
+    check_map_size(map, first)?;
     let blur = SpatialBlur::new(map)?;
     if channels.len() == 1 {
         solve_lanes::<1>(&blur, channels, cfg)
