@@ -34,8 +34,14 @@ impl Timings {
         self.stages.iter().map(|(_, d)| *d).sum()
     }
 
-    /// One line per stage, `  name  12.3 ms`, then the total.
+    /// One line per stage, `  name  12.3 ms`, then the sum of the stages as the total.
     pub fn report(&self) -> String {
+        self.report_with_total(self.total())
+    }
+
+    /// [`Self::report`] with the measured wall time as the total: stages that ran side by side
+    /// (the likelihood and the edge maps) add up to more than it.
+    pub fn report_with_total(&self, total: Duration) -> String {
         let width = self
             .stages
             .iter()
@@ -53,7 +59,7 @@ impl Timings {
         s.push_str(&format!(
             "  {:<width$}  {:>9.1} ms\n",
             "total",
-            self.total().as_secs_f64() * 1e3
+            total.as_secs_f64() * 1e3
         ));
         s
     }

@@ -146,6 +146,7 @@ fn estimate_one(
             );
         }
     }
+    let start = std::time::Instant::now();
     let mut timings = Timings::default();
     let image = timings.time("load", || dme::imageio::load_luminance(input))?;
     let map = dme::estimate(&image, method, options, model, &mut timings)
@@ -155,7 +156,11 @@ fn estimate_one(
         timings.time("preview", || dme::preview::write_preview(p, &map))?;
     }
     if args.timings {
-        eprintln!("{}:\n{}", input.display(), timings.report());
+        eprintln!(
+            "{}:\n{}",
+            input.display(),
+            timings.report_with_total(start.elapsed())
+        );
     }
     Ok(())
 }

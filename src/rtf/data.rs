@@ -31,16 +31,24 @@ impl BaseInputs {
 
     /// Compute the inputs of `image` with the model's own feature and basis settings.
     pub fn compute(image: &Plane, cfg: &RtfConfig, timings: &mut Timings) -> Result<BaseInputs> {
-        let feature = crate::likelihood::compute_feature(image, &cfg.likelihood, timings)?;
+        // The edge maps do not depend on the feature: both branches run side by side.
+        let mut edge_timings = Timings::default();
+        let (feature, edge) = rayon::join(
+            || crate::likelihood::compute_feature(image, &cfg.likelihood, timings),
+            || {
+                if cfg.basis.uses_edges() {
+                    edge_timings.time("edge", || crate::edge::all_bases(image, &cfg.edge).to_vec())
+                } else {
+                    Vec::new()
+                }
+            },
+        );
+        timings.merge(&edge_timings);
+        let feature = feature?;
         let stats = if cfg.channels.local_stats {
             timings.time("rtf-stats", || {
                 local_stats(image, cfg.channels.stats_window)
             })
-        } else {
-            Vec::new()
-        };
-        let edge = if cfg.basis.uses_edges() {
-            timings.time("edge", || crate::edge::all_bases(image, &cfg.edge).to_vec())
         } else {
             Vec::new()
         };
