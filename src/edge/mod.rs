@@ -15,6 +15,7 @@
 
 pub mod canny;
 pub mod filters;
+pub mod grid;
 pub mod multigrid;
 pub mod propagation;
 pub mod sparse;

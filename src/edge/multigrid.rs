@@ -11,6 +11,7 @@
 //! Cholesky solve on the coarsest level. It is symmetric positive definite, so CG stays
 //! exact up to its residual tolerance.
 
+use super::grid::{self, GridOperator, Transfer};
 pub use super::sparse::Csr;
 use super::sparse::{cholesky, cholesky_solve};
 
@@ -60,83 +61,30 @@ impl Stencil {
         self.coeffs[p * taps + c] += value;
     }
 
-    /// (A x)_p for pixel p = (x, y) of an unpadded vector; the interior takes a fast path
-    /// over contiguous rows, the border checks bounds.
-    #[inline]
-    fn row_dot(&self, v: &[f64], px: usize, py: usize) -> f64 {
-        let (w, h, r) = (self.width, self.height, self.radius);
-        let side = 2 * r + 1;
-        let p = py * w + px;
-        let c = &self.coeffs[p * side * side..][..side * side];
-        let mut s = 0.0;
-        if r == 2 && px >= 2 && py >= 2 && px + 2 < w && py + 2 < h {
-            // The matting stencil's interior: fixed-size rows the compiler can unroll.
-            let c: &[f64; 25] = c.try_into().expect("25 taps");
-            for ky in 0..5 {
-                let base = (py + ky - 2) * w + px - 2;
-                let vs: &[f64; 5] = v[base..base + 5].try_into().expect("5 values");
-                let cs = &c[ky * 5..ky * 5 + 5];
-                s += cs[0] * vs[0] + cs[1] * vs[1] + cs[2] * vs[2] + cs[3] * vs[3] + cs[4] * vs[4];
-            }
-        } else if px >= r && py >= r && px + r < w && py + r < h {
-            for ky in 0..side {
-                let base = (py + ky - r) * w + px - r;
-                let vs = &v[base..base + side];
-                let cs = &c[ky * side..(ky + 1) * side];
-                s += cs.iter().zip(vs).map(|(a, b)| a * b).sum::<f64>();
-            }
-        } else {
-            for ky in 0..side {
-                let qy = py as isize + ky as isize - r as isize;
-                if qy < 0 || qy >= h as isize {
-                    continue;
-                }
-                for kx in 0..side {
-                    let qx = px as isize + kx as isize - r as isize;
-                    if qx < 0 || qx >= w as isize {
-                        continue;
-                    }
-                    s += c[ky * side + kx] * v[qy as usize * w + qx as usize];
-                }
-            }
-        }
-        s
-    }
-
-    /// out = A x over unpadded pixel vectors.
+    /// out = A x over unpadded pixel vectors (a plain reference form; the solver works on
+    /// [`GridOperator`]).
     pub fn apply(&self, x: &[f64], out: &mut [f64]) {
-        for py in 0..self.height {
-            for px in 0..self.width {
-                out[py * self.width + px] = self.row_dot(x, px, py);
-            }
-        }
+        self.to_grid().apply_unpadded(x, out)
     }
 
-    /// One Gauss–Seidel sweep for A x = b, lexicographic or reversed.
-    fn gauss_seidel(&self, x: &mut [f64], b: &[f64], forward: bool) {
+    /// The operator as padded coefficient planes.
+    pub fn to_grid(&self) -> GridOperator<f64> {
+        let (w, h) = (self.width, self.height);
         let taps = self.taps();
-        let centre = self.centre_tap();
-        let mut visit = |px: usize, py: usize| {
-            let p = py * self.width + px;
-            let d = self.coeffs[p * taps + centre];
-            if d > 0.0 {
-                let residual = b[p] - self.row_dot(x, px, py);
-                x[p] += residual / d;
-            }
-        };
-        if forward {
-            for py in 0..self.height {
-                for px in 0..self.width {
-                    visit(px, py);
-                }
-            }
-        } else {
-            for py in (0..self.height).rev() {
-                for px in (0..self.width).rev() {
-                    visit(px, py);
+        let mut g = GridOperator::new(w, h, 1, self.radius);
+        for y in 0..h {
+            for x in 0..w {
+                let p = y * w + x;
+                for t in 0..taps {
+                    let (dx, dy) = g.offset(t);
+                    let (qx, qy) = (x as isize + dx, y as isize + dy);
+                    if qx >= 0 && qy >= 0 && qx < w as isize && qy < h as isize {
+                        g.add(t, 0, 0, x, y, self.coeffs[p * taps + t]);
+                    }
                 }
             }
         }
+        g
     }
 
     /// The operator as a CSR matrix over pixels `y * width + x` (unpadded).
@@ -178,33 +126,21 @@ impl Stencil {
     }
 }
 
-/// One level of the hierarchy: its operator over `nodes_w × nodes_h` nodes of `dofs` unknowns
-/// each (unknown `node * dofs + d`), and the near-null vectors it must represent.
-struct Level {
-    a: Csr,
-    diag: Vec<f64>,
-    nodes_w: usize,
-    nodes_h: usize,
-    dofs: usize,
-    /// Near-null vectors, each of length `a.n`.
-    near_null: Vec<Vec<f64>>,
-}
-
 /// Nodes per aggregate side.
-const AGGREGATE: usize = 3;
+const AGGREGATE: usize = grid::AGGREGATE;
 /// Largest coarsest level solved densely (unknowns).
 const COARSEST_UNKNOWNS: usize = 400;
 
 /// Tentative prolongator over 3×3 node aggregates: per aggregate, the near-null vectors
 /// restricted to it, orthonormalised (Gram–Schmidt); their coefficients become the coarse
 /// near-null vectors. A dependent vector (e.g. a flat guide) gets a zero column.
-fn tentative(level: &Level) -> (Csr, Vec<Vec<f64>>, usize, usize) {
+fn tentative(level: &GridOperator<f64>, near_null: &[Vec<f64>]) -> (Transfer, Vec<Vec<f64>>) {
     let (w, h, dofs) = (level.nodes_w, level.nodes_h, level.dofs);
     let (cw, ch) = (w.div_ceil(AGGREGATE), h.div_ceil(AGGREGATE));
-    let nv = level.near_null.len();
+    let nv = near_null.len();
     let nc = cw * ch * nv;
     // Rows of P: for each fine unknown, its nv entries in its aggregate's columns.
-    let mut p_vals = vec![0.0; level.a.n * nv];
+    let mut p_vals = vec![0.0; level.unknowns() * nv];
     let mut coarse_null = vec![vec![0.0; nc]; nv];
     let mut members = Vec::new();
     for cy in 0..ch {
@@ -219,7 +155,7 @@ fn tentative(level: &Level) -> (Csr, Vec<Vec<f64>>, usize, usize) {
             }
             let agg = cy * cw + cx;
             let mut q: Vec<Vec<f64>> = Vec::with_capacity(nv);
-            for (j, v) in level.near_null.iter().enumerate() {
+            for (j, v) in near_null.iter().enumerate() {
                 let mut col: Vec<f64> = members.iter().map(|&i| v[i]).collect();
                 let norm0 = col.iter().map(|c| c * c).sum::<f64>().sqrt();
                 for (i, qi) in q.iter().enumerate() {
@@ -243,196 +179,136 @@ fn tentative(level: &Level) -> (Csr, Vec<Vec<f64>>, usize, usize) {
             }
         }
     }
-    let mut p = Csr {
-        n: level.a.n,
-        row_ptr: vec![0],
-        cols: Vec::with_capacity(level.a.n * nv),
-        vals: Vec::with_capacity(level.a.n * nv),
+    let transfer = Transfer {
+        fine_w: w,
+        fine_h: h,
+        fine_dofs: dofs,
+        coarse_w: cw,
+        coarse_h: ch,
+        coarse_dofs: nv,
+        vals32: p_vals.iter().map(|&v| v as f32).collect(),
+        vals: p_vals,
     };
-    for i in 0..level.a.n {
-        let node = i / dofs;
-        let agg = (node / w / AGGREGATE) * cw + (node % w) / AGGREGATE;
-        for j in 0..nv {
-            p.cols.push(agg * nv + j);
-            p.vals.push(p_vals[i * nv + j]);
+    (transfer, coarse_null)
+}
+
+/// One level of the preconditioner: its operator in single precision (the preconditioner
+/// need not be exact; half the memory traffic of f64) and the inverse diagonal.
+struct Level {
+    op: GridOperator<f32>,
+    inv_diag: Vec<f32>,
+}
+
+impl Level {
+    fn new(op: &GridOperator<f64>) -> Self {
+        let op = op.convert::<f32>();
+        Level {
+            inv_diag: op.inverse_diagonal(),
+            op,
         }
-        p.row_ptr.push(p.cols.len());
     }
-    (p, coarse_null, cw, ch)
 }
 
 /// The multigrid hierarchy of one operator.
 pub struct Hierarchy {
-    /// The finest operator in stencil form: the same matrix as `levels[0].a`, applied
-    /// without column indices (half the memory traffic of CSR on the level that dominates).
-    fine_stencil: Option<Stencil>,
+    /// The finest operator in double precision: the CG operator, so the reported residual
+    /// is the true one.
+    fine: GridOperator<f64>,
     levels: Vec<Level>,
-    prolong: Vec<Csr>,
-    restrict: Vec<Csr>,
+    /// `transfers[l]`: level l → l + 1.
+    transfers: Vec<Transfer>,
+    /// Dense Cholesky factor of the coarsest level.
     coarsest: Vec<f64>,
     /// 1 = V-cycle, 2 = W-cycle.
     cycle_index: usize,
-    /// Scale of the coarse correction (keeps the cycle symmetric).
-    correction_scale: f64,
 }
 
 impl Hierarchy {
-    /// Hierarchy of `a` (over a `width × height` pixel grid), built to represent the
-    /// `near_null` vectors (e.g. the constant and the guide) on every level.
-    pub fn new(a: Csr, width: usize, height: usize, near_null: Vec<Vec<f64>>) -> Self {
-        Self::build(a, None, width, height, near_null)
-    }
-
-    /// Hierarchy of a stencil operator (its finest level is applied in stencil form).
+    /// Hierarchy of a stencil operator, built to represent the `near_null` vectors (e.g. the
+    /// constant and the guide, unpadded pixel vectors) on every level.
     pub fn from_stencil(a: Stencil, near_null: Vec<Vec<f64>>) -> Self {
-        let (w, h) = (a.width, a.height);
-        Self::build(a.to_csr(), Some(a), w, h, near_null)
-    }
-
-    fn build(
-        a: Csr,
-        fine_stencil: Option<Stencil>,
-        width: usize,
-        height: usize,
-        near_null: Vec<Vec<f64>>,
-    ) -> Self {
-        let diag = a.diagonal();
-        let mut levels = vec![Level {
-            a,
-            diag,
-            nodes_w: width,
-            nodes_h: height,
-            dofs: 1,
-            near_null,
-        }];
-        let mut prolong = Vec::new();
-        let mut restrict = Vec::new();
+        let fine = a.to_grid();
+        drop(a);
+        let mut levels = Vec::new();
+        let mut transfers = Vec::new();
+        let mut near_null = near_null;
+        let mut coarse: Option<GridOperator<f64>> = None;
         loop {
-            let l = levels.last().unwrap();
-            if l.a.n <= COARSEST_UNKNOWNS || (l.nodes_w == 1 && l.nodes_h == 1) {
+            let l = coarse.as_ref().unwrap_or(&fine);
+            if l.unknowns() <= COARSEST_UNKNOWNS || (l.nodes_w == 1 && l.nodes_h == 1) {
                 break;
             }
-            let (p, coarse_null, cw, ch) = tentative(l);
-            let nc = cw * ch * l.near_null.len();
-            let pt = p.transpose(nc);
-            let mut ac = pt.multiply(&l.a.multiply(&p, nc), nc);
-            // Zero columns of P (dependent near-null vectors) leave empty coarse rows: pin
-            // them to the identity so the level stays definite.
-            let mut diag = ac.diagonal();
-            // (A row with no stored diagonal is empty; its right-hand side is always 0.)
-            for (i, d) in diag.iter_mut().enumerate() {
-                if *d <= 0.0 {
-                    let mut row = ac.row_ptr[i]..ac.row_ptr[i + 1];
-                    if let Some(k) = row.find(|&k| ac.cols[k] == i) {
-                        ac.vals[k] = 1.0;
-                    }
-                    *d = 1.0;
-                }
-            }
-            let dofs = coarse_null.len();
-            levels.push(Level {
-                a: ac,
-                diag,
-                nodes_w: cw,
-                nodes_h: ch,
-                dofs,
-                near_null: coarse_null,
-            });
-            prolong.push(p);
-            restrict.push(pt);
+            let (transfer, coarse_null) = tentative(l, &near_null);
+            let ac = transfer.galerkin(l);
+            levels.push(Level::new(l));
+            transfers.push(transfer);
+            near_null = coarse_null;
+            coarse = Some(ac);
         }
-        let last = &levels.last().unwrap().a;
-        let coarsest = cholesky(last.to_dense(), last.n);
-        if fine_stencil.is_some() {
-            // The stencil replaces the finest CSR matrix; keep only its size.
-            let n = levels[0].a.n;
-            levels[0].a = Csr {
-                n,
-                row_ptr: Vec::new(),
-                cols: Vec::new(),
-                vals: Vec::new(),
-            };
-        }
+        let last = coarse.as_ref().unwrap_or(&fine);
+        let coarsest = cholesky(last.to_dense(), last.unknowns());
+        levels.push(Level::new(last));
         Hierarchy {
-            fine_stencil,
+            fine,
             levels,
-            prolong,
-            restrict,
+            transfers,
             coarsest,
             // Measured on a 180×180 photograph crop (ZS sparse map, tolerance 1e-3): V-cycle
             // 44 iterations, V-cycle with correction ×1.5 32, W-cycle 26 at the same cost.
             cycle_index: 2,
-            correction_scale: 1.0,
         }
     }
 
-    /// y = A x on the finest level.
+    /// y = A x on the finest level (padded vectors, double precision).
     pub fn apply(&self, x: &[f64], out: &mut [f64]) {
-        match &self.fine_stencil {
-            Some(s) => s.apply(x, out),
-            None => self.levels[0].a.apply(x, out),
-        }
+        self.fine.apply(x, out)
     }
 
     pub fn unknowns(&self) -> usize {
-        self.levels[0].a.n
-    }
-
-    fn smooth(&self, level: usize, x: &mut [f64], b: &[f64], forward: bool) {
-        match (&self.fine_stencil, level) {
-            (Some(s), 0) => s.gauss_seidel(x, b, forward),
-            _ => {
-                let l = &self.levels[level];
-                l.a.gauss_seidel(&l.diag, x, b, forward)
-            }
-        }
-    }
-
-    fn apply_level(&self, level: usize, x: &[f64], out: &mut [f64]) {
-        if level == 0 {
-            self.apply(x, out)
-        } else {
-            self.levels[level].a.apply(x, out)
-        }
+        self.fine.unknowns()
     }
 
     pub fn depth(&self) -> usize {
         self.levels.len()
     }
 
-    /// x = M⁻¹ b, one symmetric V-cycle from a zero start.
-    fn vcycle(&self, level: usize, b: &[f64], x: &mut [f64]) {
+    /// x = M⁻¹ b over padded vectors of `level`, one symmetric cycle from a zero start.
+    fn vcycle(&self, level: usize, b: &[f32], x: &mut [f32]) {
         let l = &self.levels[level];
         if level + 1 == self.levels.len() {
-            x.copy_from_slice(b);
-            cholesky_solve(&self.coarsest, l.a.n, x);
+            let mut v = vec![0.0; l.op.unknowns()];
+            l.op.unpad(b, &mut v);
+            cholesky_solve(&self.coarsest, v.len(), &mut v);
+            x.copy_from_slice(&l.op.pad::<f32>(&v));
             return;
         }
-        x.iter_mut().for_each(|v| *v = 0.0);
-        self.smooth(level, x, b, true);
-        let mut r = vec![0.0; l.a.n];
-        self.apply_level(level, x, &mut r);
-        r.iter_mut().zip(b).for_each(|(ri, bi)| *ri = bi - *ri);
-        let rt = &self.restrict[level];
-        let mut bc = vec![0.0; rt.n];
-        rt.apply(&r, &mut bc);
-        let mut xc = vec![0.0; rt.n];
+        let mut r = vec![0.0f32; x.len()];
+        l.op.forward_sweep_from_zero(&l.inv_diag, b, x, &mut r);
+        let t = &self.transfers[level];
+        let c = &self.levels[level + 1].op;
+        let mut bc = vec![0.0f32; c.vector_len()];
+        t.restrict(&t.vals32, &l.op, &r, c, &mut bc);
+        let mut xc = vec![0.0f32; c.vector_len()];
         self.vcycle(level + 1, &bc, &mut xc);
         if self.cycle_index > 1 && level + 2 < self.levels.len() {
             // W-cycle: a second coarse pass on what the first left.
-            let c = &self.levels[level + 1].a;
-            let mut rc = vec![0.0; c.n];
+            let mut rc = vec![0.0f32; c.vector_len()];
             c.apply(&xc, &mut rc);
-            rc.iter_mut().zip(&bc).for_each(|(ri, bi)| *ri = bi - *ri);
-            let mut dc = vec![0.0; c.n];
+            rc.iter_mut().zip(&bc).for_each(|(ri, &bi)| *ri = bi - *ri);
+            let mut dc = vec![0.0f32; c.vector_len()];
             self.vcycle(level + 1, &rc, &mut dc);
             xc.iter_mut().zip(&dc).for_each(|(a, d)| *a += d);
         }
-        let p = &self.prolong[level];
-        p.apply(&xc, &mut r);
-        let scale = self.correction_scale;
-        x.iter_mut().zip(&r).for_each(|(xi, ci)| *xi += scale * ci);
-        self.smooth(level, x, b, false);
+        t.prolong_add(&t.vals32, c, &xc, &l.op, x);
+        l.op.gauss_seidel(&l.inv_diag, x, b, false);
+    }
+
+    /// z = M⁻¹ r on the finest level (padded double-precision vectors).
+    fn precondition(&self, r: &[f64], z: &mut [f64]) {
+        let b: Vec<f32> = r.iter().map(|&v| v as f32).collect();
+        let mut x = vec![0.0f32; b.len()];
+        self.vcycle(0, &b, &mut x);
+        z.iter_mut().zip(&x).for_each(|(zi, &xi)| *zi = xi as f64);
     }
 }
 
@@ -450,8 +326,9 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Solve A x = b by multigrid-preconditioned CG from the start `x`, until
-/// ‖b − A x‖ ≤ `tolerance`·‖b‖ or `max_iterations`.
+/// Solve A x = b (unpadded pixel vectors) by multigrid-preconditioned CG from the start `x`,
+/// until ‖b − A x‖ ≤ `tolerance`·‖b‖ or `max_iterations`. The β of flexible CG
+/// (Polak–Ribière) keeps it robust to the single-precision preconditioner's rounding.
 pub fn pcg(
     h: &Hierarchy,
     b: &[f64],
@@ -459,7 +336,6 @@ pub fn pcg(
     tolerance: f64,
     max_iterations: usize,
 ) -> SolveStats {
-    let len = h.unknowns();
     let bnorm = dot(b, b).sqrt();
     let mut stats = SolveStats {
         iterations: 0,
@@ -471,24 +347,30 @@ pub fn pcg(
         x.iter_mut().for_each(|v| *v = 0.0);
         return stats;
     }
+    let fine = &h.fine;
+    let bp = fine.pad::<f64>(b);
+    let mut xp = fine.pad::<f64>(x);
+    let len = xp.len();
     let mut r = vec![0.0; len];
-    h.apply(x, &mut r);
-    r.iter_mut().zip(b).for_each(|(ri, bi)| *ri = bi - *ri);
+    h.apply(&xp, &mut r);
+    r.iter_mut().zip(&bp).for_each(|(ri, bi)| *ri = bi - *ri);
     let mut z = vec![0.0; len];
     let mut q = vec![0.0; len];
-    h.vcycle(0, &r, &mut z);
+    h.precondition(&r, &mut z);
     let mut p = z.clone();
+    let mut r_prev = r.clone();
     let mut rz = dot(&r, &z);
     let mut rnorm = dot(&r, &r).sqrt();
     while rnorm > tolerance * bnorm && stats.iterations < max_iterations {
         h.apply(&p, &mut q);
         let pq = dot(&p, &q);
-        if pq <= 0.0 || !pq.is_finite() {
+        if pq <= 0.0 || !pq.is_finite() || rz <= 0.0 {
             break;
         }
         let alpha = rz / pq;
+        r_prev.copy_from_slice(&r);
         for i in 0..len {
-            x[i] += alpha * p[i];
+            xp[i] += alpha * p[i];
             r[i] -= alpha * q[i];
         }
         rnorm = dot(&r, &r).sqrt();
@@ -496,14 +378,15 @@ pub fn pcg(
         if rnorm <= tolerance * bnorm {
             break;
         }
-        h.vcycle(0, &r, &mut z);
+        h.precondition(&r, &mut z);
         let rz_new = dot(&r, &z);
-        let beta = rz_new / rz;
+        let beta = ((rz_new - dot(&z, &r_prev)) / rz).max(0.0);
         rz = rz_new;
         for i in 0..len {
             p[i] = z[i] + beta * p[i];
         }
     }
+    fine.unpad(&xp, x);
     stats.relative_residual = rnorm / bnorm;
     stats.converged = rnorm <= tolerance * bnorm;
     stats
@@ -514,7 +397,7 @@ mod tests {
     use super::*;
 
     /// 5-point Poisson plus a small mass term on two pixels: a badly conditioned SPD system.
-    fn poisson(w: usize, h: usize) -> Csr {
+    fn poisson(w: usize, h: usize) -> Stencil {
         let mut s = Stencil::new(w, h, 2);
         let taps = s.taps();
         for y in 0..h {
@@ -532,56 +415,109 @@ mod tests {
         }
         s.add_diagonal(0, 1e-3);
         s.add_diagonal(w * h - 1, 1e-3);
-        s.to_csr()
+        s
     }
 
     #[test]
     fn galerkin_operator_matches_the_energy_of_prolongated_vectors() {
         let (w, h) = (40, 37);
-        let a = poisson(w, h);
+        let fine = poisson(w, h).to_grid();
         let ramp: Vec<f64> = (0..w * h).map(|p| (p % w) as f64 / w as f64).collect();
-        let hier = Hierarchy::new(a.clone(), w, h, vec![vec![1.0; w * h], ramp]);
-        let (p, ac) = (&hier.prolong[0], &hier.levels[1].a);
+        let (t, _) = tentative(&fine, &[vec![1.0; w * h], ramp]);
+        let ac = t.galerkin(&fine);
+        let nc = ac.unknowns();
         // Coarse unknowns whose P column is zero (a ramp constant over a one-column
         // aggregate) are pinned to the identity: leave them out of the comparison.
-        let live: Vec<bool> = {
-            let pt = &hier.restrict[0];
-            (0..ac.n)
-                .map(|c| {
-                    pt.vals[pt.row_ptr[c]..pt.row_ptr[c + 1]]
-                        .iter()
-                        .any(|&v| v != 0.0)
-                })
-                .collect()
-        };
-        assert!(live.iter().filter(|&&l| l).count() > ac.n / 2);
-        let xc: Vec<f64> = (0..ac.n)
-            .map(|i| {
-                if live[i] {
-                    ((i * 7) % 5) as f64 - 2.0
-                } else {
-                    0.0
+        let (cw, nv) = (t.coarse_w, t.coarse_dofs);
+        let agg_of = |node: usize| ((node / w) / AGGREGATE) * cw + (node % w) / AGGREGATE;
+        let mut ptp = vec![0.0; nc * nv];
+        for node in 0..w * h {
+            let row = &t.vals[node * nv..][..nv];
+            for i in 0..nv {
+                for j in 0..nv {
+                    ptp[(agg_of(node) * nv + i) * nv + j] += row[i] * row[j];
                 }
-            })
+            }
+        }
+        let live: Vec<bool> = (0..nc).map(|u| ptp[u * nv + u % nv] > 0.5).collect();
+        assert!(live.iter().filter(|&&l| l).count() > nc / 2);
+        // P has orthonormal columns per aggregate: Pᵀ P = I on the live unknowns.
+        for u in 0..nc {
+            for j in 0..nv {
+                let want = if j == u % nv && live[u] { 1.0 } else { 0.0 };
+                let other_live = live[u - u % nv + j];
+                if live[u] && other_live || want == 1.0 {
+                    assert!((ptp[u * nv + j] - want).abs() < 1e-9, "{u} {j}");
+                }
+            }
+        }
+        let xc_unpadded: Vec<f64> = (0..nc)
+            .map(|i| if live[i] { ((i * 7) % 5) as f64 - 2.0 } else { 0.0 })
             .collect();
-        let mut xf = vec![0.0; a.n];
-        p.apply(&xc, &mut xf);
-        let mut af = vec![0.0; a.n];
-        a.apply(&xf, &mut af);
-        let mut acx = vec![0.0; ac.n];
+        let xc = ac.pad::<f64>(&xc_unpadded);
+        let mut xf = vec![0.0; fine.vector_len()];
+        t.prolong_add(&t.vals, &ac, &xc, &fine, &mut xf);
+        let mut af = vec![0.0; xf.len()];
+        fine.apply(&xf, &mut af);
+        let mut acx = vec![0.0; xc.len()];
         ac.apply(&xc, &mut acx);
         let (ef, ec) = (dot(&xf, &af), dot(&xc, &acx));
         assert!((ef - ec).abs() < 1e-9 * ef.abs().max(1.0), "{ef} vs {ec}");
-        // P has orthonormal columns per aggregate: Pᵀ P = I.
-        let ptp = hier.restrict[0].multiply(p, ac.n);
-        for (i, &is_live) in live.iter().enumerate() {
-            for k in ptp.row_ptr[i]..ptp.row_ptr[i + 1] {
-                let want = if ptp.cols[k] == i && is_live {
-                    1.0
-                } else {
-                    0.0
-                };
-                assert!((ptp.vals[k] - want).abs() < 1e-9);
+        // Restriction is the transpose of prolongation: ⟨Pᵀ f, xc⟩ = ⟨f, P xc⟩.
+        let f: Vec<f64> = (0..xf.len()).map(|i| ((i * 13) % 7) as f64 - 3.0).collect();
+        let f = fine.pad::<f64>(&{
+            let mut u = vec![0.0; w * h];
+            fine.unpad(&f, &mut u);
+            u
+        });
+        let mut rf = vec![0.0; xc.len()];
+        t.restrict(&t.vals, &fine, &f, &ac, &mut rf);
+        assert!((dot(&rf, &xc) - dot(&f, &xf)).abs() < 1e-9 * dot(&f, &xf).abs().max(1.0));
+    }
+
+    #[test]
+    fn the_sweep_from_zero_equals_a_plain_sweep_and_its_residual() {
+        let fine = poisson(13, 10).to_grid();
+        let ramp: Vec<f64> = (0..130).map(|p| (p % 13) as f64 / 13.0).collect();
+        let (t, _) = tentative(&fine, &[vec![1.0; 130], ramp]);
+        // Both block sizes: the pixel level and a two-dof coarse level.
+        for op in [fine.clone(), t.galerkin(&fine)] {
+            let n = op.unknowns();
+            let b = op.pad::<f64>(&(0..n).map(|i| (i as f64 * 0.9).sin()).collect::<Vec<_>>());
+            let inv = op.inverse_diagonal();
+            let mut x1 = vec![0.0; b.len()];
+            op.gauss_seidel(&inv, &mut x1, &b, true);
+            let mut r1 = vec![0.0; b.len()];
+            op.apply(&x1, &mut r1);
+            r1.iter_mut().zip(&b).for_each(|(r, b)| *r = b - *r);
+            let (mut x2, mut r2) = (vec![1.0; b.len()], vec![1.0; b.len()]);
+            op.forward_sweep_from_zero(&inv, &b, &mut x2, &mut r2);
+            for i in 0..b.len() {
+                assert!((x1[i] - x2[i]).abs() < 1e-12, "x {i}");
+                assert!((r1[i] - r2[i]).abs() < 1e-12, "r {i}: {} vs {}", r1[i], r2[i]);
+            }
+        }
+    }
+
+    #[test]
+    fn grid_gauss_seidel_matches_the_csr_sweep() {
+        let (w, h) = (11, 8);
+        let mut s = poisson(w, h);
+        for (i, c) in s.coeffs.iter_mut().enumerate() {
+            *c += ((i * 37) % 11) as f64 * 0.01;
+        }
+        let csr = s.to_csr();
+        let g = s.to_grid();
+        let b: Vec<f64> = (0..w * h).map(|i| (i as f64 * 0.7).cos()).collect();
+        for forward in [true, false] {
+            let mut x1: Vec<f64> = (0..w * h).map(|i| (i as f64 * 0.3).sin()).collect();
+            let mut x2 = g.pad::<f64>(&x1);
+            csr.gauss_seidel(&csr.diagonal(), &mut x1, &b, forward);
+            g.gauss_seidel(&g.inverse_diagonal(), &mut x2, &g.pad::<f64>(&b), forward);
+            let mut back = vec![0.0; w * h];
+            g.unpad(&x2, &mut back);
+            for (p, q) in x1.iter().zip(&back) {
+                assert!((p - q).abs() < 1e-12, "{p} vs {q}");
             }
         }
     }
@@ -589,8 +525,9 @@ mod tests {
     #[test]
     fn pcg_reaches_its_tolerance_on_a_nearly_singular_system() {
         let (w, h) = (64, 48);
-        let a = poisson(w, h);
-        let hier = Hierarchy::new(a.clone(), w, h, vec![vec![1.0; w * h]]);
+        let s = poisson(w, h);
+        let a = s.to_csr();
+        let hier = Hierarchy::from_stencil(s, vec![vec![1.0; w * h]]);
         let mut b = vec![0.0; a.n];
         b[5 * w + 3] = 1.0;
         b[40 * w + 60] = -0.5;

@@ -22,6 +22,7 @@ impl Csr {
         }
     }
 
+    #[cfg(test)]
     pub(crate) fn diagonal(&self) -> Vec<f64> {
         (0..self.n)
             .map(|i| {
@@ -34,6 +35,7 @@ impl Csr {
 
     /// One Gauss–Seidel sweep for A x = b, forward or backward; rows with no positive
     /// diagonal are left alone.
+    #[cfg(test)]
     pub(crate) fn gauss_seidel(&self, diag: &[f64], x: &mut [f64], b: &[f64], forward: bool) {
         let mut row = |i: usize| {
             let d = diag[i];
@@ -51,78 +53,6 @@ impl Csr {
         } else {
             (0..self.n).rev().for_each(&mut row);
         }
-    }
-
-    pub(crate) fn transpose(&self, ncols: usize) -> Csr {
-        let mut count = vec![0usize; ncols + 1];
-        for &c in &self.cols {
-            count[c + 1] += 1;
-        }
-        for i in 0..ncols {
-            count[i + 1] += count[i];
-        }
-        let mut next = count.clone();
-        let mut cols = vec![0; self.cols.len()];
-        let mut vals = vec![0.0; self.vals.len()];
-        for i in 0..self.n {
-            for k in self.row_ptr[i]..self.row_ptr[i + 1] {
-                let c = self.cols[k];
-                cols[next[c]] = i;
-                vals[next[c]] = self.vals[k];
-                next[c] += 1;
-            }
-        }
-        Csr {
-            n: ncols,
-            row_ptr: count,
-            cols,
-            vals,
-        }
-    }
-
-    /// self (n × m) · other (m × k).
-    pub(crate) fn multiply(&self, other: &Csr, k: usize) -> Csr {
-        let mut acc = vec![0.0; k];
-        let mut seen = vec![usize::MAX; k];
-        let mut touched = Vec::new();
-        let mut out = Csr {
-            n: self.n,
-            row_ptr: vec![0],
-            cols: Vec::new(),
-            vals: Vec::new(),
-        };
-        for i in 0..self.n {
-            touched.clear();
-            for a in self.row_ptr[i]..self.row_ptr[i + 1] {
-                let (j, v) = (self.cols[a], self.vals[a]);
-                for b in other.row_ptr[j]..other.row_ptr[j + 1] {
-                    let c = other.cols[b];
-                    if seen[c] != i {
-                        seen[c] = i;
-                        acc[c] = 0.0;
-                        touched.push(c);
-                    }
-                    acc[c] += v * other.vals[b];
-                }
-            }
-            touched.sort_unstable();
-            for &c in &touched {
-                out.cols.push(c);
-                out.vals.push(acc[c]);
-            }
-            out.row_ptr.push(out.cols.len());
-        }
-        out
-    }
-
-    pub(crate) fn to_dense(&self) -> Vec<f64> {
-        let mut m = vec![0.0; self.n * self.n];
-        for i in 0..self.n {
-            for k in self.row_ptr[i]..self.row_ptr[i + 1] {
-                m[i * self.n + self.cols[k]] += self.vals[k];
-            }
-        }
-        m
     }
 }
 
