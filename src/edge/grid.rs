@@ -120,10 +120,33 @@ impl<T: Real> GridOperator<T> {
         ((t * self.dofs + di) * self.dofs + dj) * self.plane()
     }
 
+    /// Where A(node·di, (node + offset_t)·dj) is read from, for the padded index p of
+    /// node. The operator is symmetric, so lower couplings (earlier taps, earlier dofs of the
+    /// centre) are read from the neighbour's upper plane: exactly symmetric, and a pass
+    /// streams half the coefficients (the mirrored reads hit rows still in cache).
+    #[inline]
+    pub fn coef_index(&self, t: usize, di: usize, dj: usize, p: usize) -> usize {
+        let centre = self.centre_tap();
+        if t < centre || (t == centre && dj < di) {
+            let (dx, dy) = self.offset(t);
+            let q = (p as isize + dy * self.pw as isize + dx) as usize;
+            self.plane_start(self.taps() - 1 - t, dj, di) + q
+        } else {
+            self.plane_start(t, di, dj) + p
+        }
+    }
+
+    /// [`Self::coef_index`] minus p (the index is p plus a constant per coupling).
+    #[inline]
+    pub fn coef_base(&self, t: usize, di: usize, dj: usize) -> usize {
+        let p0 = self.padded(0, 0) + self.radius * (self.pw + 1);
+        self.coef_index(t, di, dj, p0) - p0
+    }
+
     /// A(node·di, (node + offset_t)·dj).
     #[inline]
     pub fn get(&self, t: usize, di: usize, dj: usize, x: usize, y: usize) -> T {
-        self.coeffs[self.plane_start(t, di, dj) + self.padded(x, y)]
+        self.coeffs[self.coef_index(t, di, dj, self.padded(x, y))]
     }
 
     #[inline]
@@ -152,6 +175,12 @@ impl<T: Real> GridOperator<T> {
     /// Padded vector from an unpadded node-major one (`node · dofs + d`).
     pub fn pad<U: Real>(&self, v: &[f64]) -> Vec<U> {
         let mut out = vec![U::default(); self.vector_len()];
+        self.pad_into(v, &mut out);
+        out
+    }
+
+    /// [`Self::pad`] into an existing padded vector.
+    pub fn pad_into<U: Real>(&self, v: &[f64], out: &mut [U]) {
         let plane = self.plane();
         for y in 0..self.nodes_h {
             for x in 0..self.nodes_w {
@@ -161,7 +190,6 @@ impl<T: Real> GridOperator<T> {
                 }
             }
         }
-        out
     }
 
     /// Inverse of [`Self::pad`].
@@ -200,7 +228,7 @@ impl<T: Real> GridOperator<T> {
                 if !taken(dx, dy, di, dj) {
                     continue;
                 }
-                let c = &self.coeffs[self.plane_start(t, di, dj) + row..][..w];
+                let c = &self.coeffs[self.coef_index(t, di, dj, row)..][..w];
                 let v = &x[dj * plane + shifted..][..w];
                 for ((a, &ci), &vi) in acc.iter_mut().zip(c).zip(v) {
                     *a += ci.into() * vi.into();
@@ -272,7 +300,7 @@ impl<T: Real> GridOperator<T> {
                 (0..self.taps())
                     .filter(|&t| self.offset(t).1 == 0)
                     .flat_map(|t| {
-                        (0..dofs).map(move |dj| (self.offset(t).0, self.plane_start(t, di, dj), dj))
+                        (0..dofs).map(move |dj| (self.offset(t).0, self.coef_base(t, di, dj), dj))
                     })
                     .collect()
             })
@@ -329,7 +357,7 @@ impl<T: Real> GridOperator<T> {
                         let dx = self.offset(t).0;
                         (0..dofs)
                             .filter(move |&dj| dx < 0 || (dx == 0 && dj < di))
-                            .map(move |dj| (dx, self.plane_start(t, di, dj), dj))
+                            .map(move |dj| (dx, self.coef_base(t, di, dj), dj))
                     })
                     .collect()
             })
@@ -354,7 +382,7 @@ impl<T: Real> GridOperator<T> {
                     let u = di * plane + p;
                     let xu = t * inv_diag[u];
                     x[u] = xu;
-                    r[u] = t - self.coeffs[self.plane_start(centre, di, di) + p] * xu;
+                    r[u] = t - self.coeffs[self.coef_base(centre, di, di) + p] * xu;
                 }
             }
         }
@@ -371,7 +399,10 @@ impl<T: Real> GridOperator<T> {
                     &mut acc,
                 );
                 let r_row = &mut r[di * plane + row..][..w];
-                r_row.iter_mut().zip(&acc).for_each(|(ri, &a)| *ri = *ri - a);
+                r_row
+                    .iter_mut()
+                    .zip(&acc)
+                    .for_each(|(ri, &a)| *ri = *ri - a);
             }
         }
     }
@@ -485,8 +516,17 @@ impl Transfer {
         assert!(a.radius <= AGGREGATE);
         let (fw, fh, fd, cd) = (self.fine_w, self.fine_h, self.fine_dofs, self.coarse_dofs);
         let mut ac = GridOperator::<f64>::new(self.coarse_w, self.coarse_h, cd, 1);
-        let fplane = a.plane();
         let mut local = vec![0.0; 9 * cd * cd];
+        // Every coupling (dx, dy, di, dj) with where its coefficient sits relative to p;
+        // couplings to nodes outside the grid are stored as zero, so no bounds checks.
+        let couplings: Vec<(isize, isize, usize, usize, usize)> = (0..a.taps())
+            .flat_map(|t| {
+                let (dx, dy) = a.offset(t);
+                (0..fd).flat_map(move |di| {
+                    (0..fd).map(move |dj| (dx, dy, di, dj, a.coef_base(t, di, dj)))
+                })
+            })
+            .collect();
         for cy in 0..self.coarse_h {
             for cx in 0..self.coarse_w {
                 local.iter_mut().for_each(|v| *v = 0.0);
@@ -494,31 +534,21 @@ impl Transfer {
                     for x in cx * AGGREGATE..((cx + 1) * AGGREGATE).min(fw) {
                         let p = a.padded(x, y);
                         let node = y * fw + x;
-                        for t in 0..a.taps() {
-                            let (dx, dy) = a.offset(t);
-                            let (qx, qy) = (x as isize + dx, y as isize + dy);
-                            if qx < 0 || qy < 0 || qx >= fw as isize || qy >= fh as isize {
+                        for &(dx, dy, di, dj, base) in &couplings {
+                            let c = a.coeffs[base + p];
+                            if c == 0.0 {
                                 continue;
                             }
-                            let (qx, qy) = (qx as usize, qy as usize);
-                            let ctap = ((qy / AGGREGATE + 1 - cy) * 3 + qx / AGGREGATE + 1 - cx)
-                                as usize;
+                            let (qx, qy) = ((x as isize + dx) as usize, (y as isize + dy) as usize);
+                            let ctap = (qy / AGGREGATE + 1 - cy) * 3 + qx / AGGREGATE + 1 - cx;
                             let qnode = qy * fw + qx;
-                            for di in 0..fd {
-                                let pi = &self.vals[(node * fd + di) * cd..][..cd];
-                                for dj in 0..fd {
-                                    let c = a.coeffs[a.plane_start(t, di, dj) + p];
-                                    if c == 0.0 {
-                                        continue;
-                                    }
-                                    let qj = &self.vals[(qnode * fd + dj) * cd..][..cd];
-                                    for (i, &pv) in pi.iter().enumerate() {
-                                        let cp = c * pv;
-                                        let base = (ctap * cd + i) * cd;
-                                        for (j, &qv) in qj.iter().enumerate() {
-                                            local[base + j] += cp * qv;
-                                        }
-                                    }
+                            let pi = &self.vals[(node * fd + di) * cd..][..cd];
+                            let qj = &self.vals[(qnode * fd + dj) * cd..][..cd];
+                            for (i, &pv) in pi.iter().enumerate() {
+                                let cp = c * pv;
+                                let row = &mut local[(ctap * cd + i) * cd..][..cd];
+                                for (l, &qv) in row.iter_mut().zip(qj) {
+                                    *l += cp * qv;
                                 }
                             }
                         }
@@ -542,7 +572,6 @@ impl Transfer {
                 }
             }
         }
-        let _ = fplane;
         ac
     }
 }

@@ -227,8 +227,11 @@ impl Hierarchy {
     /// Hierarchy of a stencil operator, built to represent the `near_null` vectors (e.g. the
     /// constant and the guide, unpadded pixel vectors) on every level.
     pub fn from_stencil(a: Stencil, near_null: Vec<Vec<f64>>) -> Self {
-        let fine = a.to_grid();
-        drop(a);
+        Self::from_grid(a.to_grid(), near_null)
+    }
+
+    /// Hierarchy of a pixel-level grid operator (one dof per node).
+    pub fn from_grid(fine: GridOperator<f64>, near_null: Vec<Vec<f64>>) -> Self {
         let mut levels = Vec::new();
         let mut transfers = Vec::new();
         let mut near_null = near_null;
@@ -272,44 +275,94 @@ impl Hierarchy {
         self.levels.len()
     }
 
-    /// x = M⁻¹ b over padded vectors of `level`, one symmetric cycle from a zero start.
-    fn vcycle(&self, level: usize, b: &[f32], x: &mut [f32]) {
+    /// Scratch vectors for [`Self::precondition`], allocated once per solve (fresh large
+    /// allocations per cycle cost page faults).
+    fn workspace(&self) -> Workspace {
+        let zeros = |n: usize| vec![0.0f32; n];
+        let levels = self
+            .levels
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                let n = l.op.vector_len();
+                let nc = self.levels.get(i + 1).map_or(0, |c| c.op.vector_len());
+                Scratch {
+                    r: zeros(n),
+                    bc: zeros(nc),
+                    xc: zeros(nc),
+                    rc: zeros(nc),
+                    dc: zeros(nc),
+                    dense: vec![0.0; l.op.unknowns()],
+                }
+            })
+            .collect();
+        let n = self.fine.vector_len();
+        Workspace {
+            levels,
+            b: zeros(n),
+            x: zeros(n),
+        }
+    }
+
+    /// x = M⁻¹ b over padded vectors of `level`, one symmetric cycle from a zero start;
+    /// `ws[0]` is this level's scratch.
+    fn vcycle(&self, level: usize, b: &[f32], x: &mut [f32], ws: &mut [Scratch]) {
         let l = &self.levels[level];
+        let (mine, deeper) = ws.split_first_mut().expect("one scratch per level");
         if level + 1 == self.levels.len() {
-            let mut v = vec![0.0; l.op.unknowns()];
-            l.op.unpad(b, &mut v);
-            cholesky_solve(&self.coarsest, v.len(), &mut v);
-            x.copy_from_slice(&l.op.pad::<f32>(&v));
+            let v = &mut mine.dense;
+            l.op.unpad(b, v);
+            cholesky_solve(&self.coarsest, v.len(), v);
+            l.op.pad_into(v, x);
             return;
         }
-        let mut r = vec![0.0f32; x.len()];
-        l.op.forward_sweep_from_zero(&l.inv_diag, b, x, &mut r);
+        let Scratch {
+            r, bc, xc, rc, dc, ..
+        } = mine;
+        l.op.forward_sweep_from_zero(&l.inv_diag, b, x, r);
         let t = &self.transfers[level];
         let c = &self.levels[level + 1].op;
-        let mut bc = vec![0.0f32; c.vector_len()];
-        t.restrict(&t.vals32, &l.op, &r, c, &mut bc);
-        let mut xc = vec![0.0f32; c.vector_len()];
-        self.vcycle(level + 1, &bc, &mut xc);
+        t.restrict(&t.vals32, &l.op, r, c, bc);
+        self.vcycle(level + 1, bc, xc, deeper);
         if self.cycle_index > 1 && level + 2 < self.levels.len() {
             // W-cycle: a second coarse pass on what the first left.
-            let mut rc = vec![0.0f32; c.vector_len()];
-            c.apply(&xc, &mut rc);
-            rc.iter_mut().zip(&bc).for_each(|(ri, &bi)| *ri = bi - *ri);
-            let mut dc = vec![0.0f32; c.vector_len()];
-            self.vcycle(level + 1, &rc, &mut dc);
-            xc.iter_mut().zip(&dc).for_each(|(a, d)| *a += d);
+            c.apply(xc, rc);
+            rc.iter_mut()
+                .zip(bc.iter())
+                .for_each(|(ri, &bi)| *ri = bi - *ri);
+            self.vcycle(level + 1, rc, dc, deeper);
+            xc.iter_mut().zip(dc.iter()).for_each(|(a, d)| *a += d);
         }
-        t.prolong_add(&t.vals32, c, &xc, &l.op, x);
+        t.prolong_add(&t.vals32, c, xc, &l.op, x);
         l.op.gauss_seidel(&l.inv_diag, x, b, false);
     }
 
     /// z = M⁻¹ r on the finest level (padded double-precision vectors).
-    fn precondition(&self, r: &[f64], z: &mut [f64]) {
-        let b: Vec<f32> = r.iter().map(|&v| v as f32).collect();
-        let mut x = vec![0.0f32; b.len()];
-        self.vcycle(0, &b, &mut x);
-        z.iter_mut().zip(&x).for_each(|(zi, &xi)| *zi = xi as f64);
+    fn precondition(&self, r: &[f64], z: &mut [f64], ws: &mut Workspace) {
+        ws.b.iter_mut().zip(r).for_each(|(b, &v)| *b = v as f32);
+        self.vcycle(0, &ws.b, &mut ws.x, &mut ws.levels);
+        z.iter_mut()
+            .zip(&ws.x)
+            .for_each(|(zi, &xi)| *zi = xi as f64);
     }
+}
+
+/// Per-level scratch of one cycle: the level's residual, and the coarse vectors it hands
+/// down.
+struct Scratch {
+    r: Vec<f32>,
+    bc: Vec<f32>,
+    xc: Vec<f32>,
+    rc: Vec<f32>,
+    dc: Vec<f32>,
+    /// Unpadded unknowns (the coarsest level's dense solve).
+    dense: Vec<f64>,
+}
+
+struct Workspace {
+    levels: Vec<Scratch>,
+    b: Vec<f32>,
+    x: Vec<f32>,
 }
 
 /// How a solve went: for debug logs and tests.
@@ -356,7 +409,8 @@ pub fn pcg(
     r.iter_mut().zip(&bp).for_each(|(ri, bi)| *ri = bi - *ri);
     let mut z = vec![0.0; len];
     let mut q = vec![0.0; len];
-    h.precondition(&r, &mut z);
+    let mut ws = h.workspace();
+    h.precondition(&r, &mut z, &mut ws);
     let mut p = z.clone();
     let mut r_prev = r.clone();
     let mut rz = dot(&r, &z);
@@ -378,7 +432,7 @@ pub fn pcg(
         if rnorm <= tolerance * bnorm {
             break;
         }
-        h.precondition(&r, &mut z);
+        h.precondition(&r, &mut z, &mut ws);
         let rz_new = dot(&r, &z);
         let beta = ((rz_new - dot(&z, &r_prev)) / rz).max(0.0);
         rz = rz_new;
@@ -418,6 +472,23 @@ mod tests {
         s
     }
 
+    /// Make a stencil symmetric: each lower coupling copies its mirrored upper one.
+    fn symmetrise(s: &mut Stencil) {
+        let (w, h, taps) = (s.width as isize, s.height as isize, s.taps());
+        for y in 0..h {
+            for x in 0..w {
+                for t in taps / 2 + 1..taps {
+                    let (dx, dy) = ((t % 5) as isize - 2, (t / 5) as isize - 2);
+                    let (qx, qy) = (x + dx, y + dy);
+                    if qx >= 0 && qy >= 0 && qx < w && qy < h {
+                        let v = s.coeffs[(y * w + x) as usize * taps + t];
+                        s.coeffs[(qy * w + qx) as usize * taps + taps - 1 - t] = v;
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn galerkin_operator_matches_the_energy_of_prolongated_vectors() {
         let (w, h) = (40, 37);
@@ -452,7 +523,13 @@ mod tests {
             }
         }
         let xc_unpadded: Vec<f64> = (0..nc)
-            .map(|i| if live[i] { ((i * 7) % 5) as f64 - 2.0 } else { 0.0 })
+            .map(|i| {
+                if live[i] {
+                    ((i * 7) % 5) as f64 - 2.0
+                } else {
+                    0.0
+                }
+            })
             .collect();
         let xc = ac.pad::<f64>(&xc_unpadded);
         let mut xf = vec![0.0; fine.vector_len()];
@@ -494,7 +571,12 @@ mod tests {
             op.forward_sweep_from_zero(&inv, &b, &mut x2, &mut r2);
             for i in 0..b.len() {
                 assert!((x1[i] - x2[i]).abs() < 1e-12, "x {i}");
-                assert!((r1[i] - r2[i]).abs() < 1e-12, "r {i}: {} vs {}", r1[i], r2[i]);
+                assert!(
+                    (r1[i] - r2[i]).abs() < 1e-12,
+                    "r {i}: {} vs {}",
+                    r1[i],
+                    r2[i]
+                );
             }
         }
     }
@@ -506,6 +588,7 @@ mod tests {
         for (i, c) in s.coeffs.iter_mut().enumerate() {
             *c += ((i * 37) % 11) as f64 * 0.01;
         }
+        symmetrise(&mut s);
         let csr = s.to_csr();
         let g = s.to_grid();
         let b: Vec<f64> = (0..w * h).map(|i| (i as f64 * 0.7).cos()).collect();
@@ -555,6 +638,7 @@ mod tests {
         for (i, c) in s.coeffs.iter_mut().enumerate() {
             *c = ((i * 37) % 11) as f64 - 5.0;
         }
+        symmetrise(&mut s);
         let csr = s.to_csr();
         let x: Vec<f64> = (0..w * h).map(|i| (i as f64 * 0.37).sin()).collect();
         let (mut a, mut b) = (vec![0.0; w * h], vec![0.0; w * h]);

@@ -10,6 +10,7 @@
 //! ratio 22, structure guide 33 (a first version with constant-only 2×2 aggregation needed
 //! 358–492 at 1e-6; Jacobi-PCG needs thousands).
 
+use super::grid::GridOperator;
 pub use super::multigrid::SolveStats;
 use super::multigrid::{pcg, Hierarchy, Stencil};
 use crate::plane::Plane;
@@ -106,14 +107,14 @@ pub fn matting_laplacian(guide: &Plane, epsilon: f64) -> Stencil {
 /// The matting Laplacian of one guide with its multigrid hierarchy, reusable for several
 /// sparse maps (Zhuo–Sim and variance ratio share the input image as guide).
 pub struct MattingSystem {
-    laplacian: Stencil,
+    laplacian: GridOperator<f64>,
     guide: Vec<f64>,
 }
 
 impl MattingSystem {
     pub fn new(guide: &Plane, epsilon: f64) -> Self {
         MattingSystem {
-            laplacian: matting_laplacian(guide, epsilon),
+            laplacian: matting_laplacian(guide, epsilon).to_grid(),
             guide: guide.data.iter().map(|&v| v as f64).collect(),
         }
     }
@@ -126,7 +127,7 @@ impl MattingSystem {
         settings: &PropagationSettings,
         fallback: f32,
     ) -> (Plane, SolveStats) {
-        let (w, h) = (self.laplacian.width, self.laplacian.height);
+        let (w, h) = (self.laplacian.nodes_w, self.laplacian.nodes_h);
         assert_eq!((sparse.values.width, sparse.values.height), (w, h));
         let trivial = SolveStats {
             iterations: 0,
@@ -141,17 +142,18 @@ impl MattingSystem {
             return (Plane::filled(w, h, mean as f32), trivial);
         }
         let mut a = self.laplacian.clone();
+        let centre = a.centre_tap();
         let mut b = vec![0.0; w * h];
         for (p, &known) in sparse.mask.iter().enumerate() {
             if known {
-                a.add_diagonal(p, settings.lambda);
+                a.add(centre, 0, 0, p % w, p / w, settings.lambda);
                 b[p] = settings.lambda * sparse.values.data[p] as f64;
             }
         }
         // The coarse levels must represent what L leaves (almost) free: a + b·guide.
         let near_null = vec![vec![1.0; w * h], self.guide.clone()];
         let setup_start = std::time::Instant::now();
-        let hierarchy = Hierarchy::from_stencil(a, near_null);
+        let hierarchy = Hierarchy::from_grid(a, near_null);
         let setup = setup_start.elapsed();
         let solve_start = std::time::Instant::now();
         // Constants are (almost) free under L: the mean is a start close to the answer far
