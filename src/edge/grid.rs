@@ -516,7 +516,6 @@ impl Transfer {
         assert!(a.radius <= AGGREGATE);
         let (fw, fh, fd, cd) = (self.fine_w, self.fine_h, self.fine_dofs, self.coarse_dofs);
         let mut ac = GridOperator::<f64>::new(self.coarse_w, self.coarse_h, cd, 1);
-        let mut local = vec![0.0; 9 * cd * cd];
         // Every coupling (dx, dy, di, dj) with where its coefficient sits relative to p;
         // couplings to nodes outside the grid are stored as zero, so no bounds checks.
         let couplings: Vec<(isize, isize, usize, usize, usize)> = (0..a.taps())
@@ -527,33 +526,45 @@ impl Transfer {
                 })
             })
             .collect();
+        // One aggregate row at a time, coupling by coupling along whole fine rows: every
+        // coefficient plane is streamed, not gathered node by node.
+        let cw = self.coarse_w;
+        let block = 9 * cd * cd;
+        let mut row_acc = vec![0.0; cw * block];
         for cy in 0..self.coarse_h {
-            for cx in 0..self.coarse_w {
-                local.iter_mut().for_each(|v| *v = 0.0);
-                for y in cy * AGGREGATE..((cy + 1) * AGGREGATE).min(fh) {
-                    for x in cx * AGGREGATE..((cx + 1) * AGGREGATE).min(fw) {
-                        let p = a.padded(x, y);
-                        let node = y * fw + x;
-                        for &(dx, dy, di, dj, base) in &couplings {
-                            let c = a.coeffs[base + p];
-                            if c == 0.0 {
-                                continue;
-                            }
-                            let (qx, qy) = ((x as isize + dx) as usize, (y as isize + dy) as usize);
-                            let ctap = (qy / AGGREGATE + 1 - cy) * 3 + qx / AGGREGATE + 1 - cx;
-                            let qnode = qy * fw + qx;
-                            let pi = &self.vals[(node * fd + di) * cd..][..cd];
-                            let qj = &self.vals[(qnode * fd + dj) * cd..][..cd];
-                            for (i, &pv) in pi.iter().enumerate() {
-                                let cp = c * pv;
-                                let row = &mut local[(ctap * cd + i) * cd..][..cd];
-                                for (l, &qv) in row.iter_mut().zip(qj) {
-                                    *l += cp * qv;
-                                }
+            row_acc.iter_mut().for_each(|v| *v = 0.0);
+            for y in cy * AGGREGATE..((cy + 1) * AGGREGATE).min(fh) {
+                let p0 = a.padded(0, y);
+                for &(dx, dy, di, dj, base) in &couplings {
+                    let plane = &a.coeffs[base + p0..][..fw];
+                    let qy = y as isize + dy;
+                    if qy < 0 || qy >= fh as isize {
+                        continue;
+                    }
+                    let qy = qy as usize;
+                    let crow = (qy / AGGREGATE + 1 - cy) * 3;
+                    for (x, &c) in plane.iter().enumerate() {
+                        if c == 0.0 {
+                            continue;
+                        }
+                        let qx = (x as isize + dx) as usize;
+                        let cx = x / AGGREGATE;
+                        let ctap = crow + qx / AGGREGATE + 1 - cx;
+                        let pi = &self.vals[((y * fw + x) * fd + di) * cd..][..cd];
+                        let qj = &self.vals[((qy * fw + qx) * fd + dj) * cd..][..cd];
+                        let local = &mut row_acc[cx * block..][..block];
+                        for (i, &pv) in pi.iter().enumerate() {
+                            let cp = c * pv;
+                            let out = &mut local[(ctap * cd + i) * cd..][..cd];
+                            for (l, &qv) in out.iter_mut().zip(qj) {
+                                *l += cp * qv;
                             }
                         }
                     }
                 }
+            }
+            for cx in 0..cw {
+                let local = &row_acc[cx * block..][..block];
                 for t in 0..9 {
                     for i in 0..cd {
                         for j in 0..cd {

@@ -287,6 +287,23 @@ mod tests {
     }
 
     #[test]
+    fn maps_do_not_depend_on_the_number_of_threads() {
+        let cfg = EdgeConfig::default();
+        let img = Plane::from_fn(61, 47, |x, y| {
+            let d = ((x as f32 - 30.0).powi(2) + (y as f32 - 20.0).powi(2)).sqrt();
+            0.3 + 0.5 / (1.0 + (-(d - 12.0) * 0.8).exp()) + 0.04 * (y as f32 * 1.3).sin()
+        });
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| all_bases(&img, &cfg))
+        };
+        assert_eq!(run(1), run(2));
+    }
+
+    #[test]
     fn sigma_to_radius_conversion_uses_the_spec_table() {
         let sigma = Plane::from_vec(5, 1, vec![0.0, 0.3, 1.125, 2.0, 9.0]);
         let r = sigma_map_to_radius(&sigma);
