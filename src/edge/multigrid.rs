@@ -221,6 +221,8 @@ pub struct Hierarchy {
     coarsest: Vec<f64>,
     /// 1 = V-cycle, 2 = W-cycle.
     cycle_index: usize,
+    /// Scale of the coarse correction (a constant, so the cycle stays symmetric).
+    correction_scale: f32,
 }
 
 impl Hierarchy {
@@ -259,6 +261,11 @@ impl Hierarchy {
             // Measured on a 180×180 photograph crop (ZS sparse map, tolerance 1e-3): V-cycle
             // 44 iterations, V-cycle with correction ×1.5 32, W-cycle 26 at the same cost.
             cycle_index: 2,
+            // Over-correction: the piecewise-affine coarse space undershoots smooth errors.
+            // Measured at tolerance 1e-2: coffee 360×360 39–41 → 30–35 iterations, three
+            // 239×239 synthetic images 15–30 → 12–24; the map stays within 0.02 px of a
+            // 1e-8 solve (×1.4 gains one more iteration, max error 0.019 px).
+            correction_scale: 1.3,
         }
     }
 
@@ -333,6 +340,8 @@ impl Hierarchy {
             self.vcycle(level + 1, rc, dc, deeper);
             xc.iter_mut().zip(dc.iter()).for_each(|(a, d)| *a += d);
         }
+        let scale = self.correction_scale;
+        xc.iter_mut().for_each(|v| *v *= scale);
         t.prolong_add(&t.vals32, c, xc, &l.op, x);
         l.op.gauss_seidel(&l.inv_diag, x, b, false);
     }
