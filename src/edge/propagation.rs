@@ -8,7 +8,10 @@
 //!
 //! Measured at 360×360 (kodim05 crop, tolerance 1e-2): Zhuo–Sim 18 iterations, variance
 //! ratio 22, structure guide 33 (a first version with constant-only 2×2 aggregation needed
-//! 358–492 at 1e-6; Jacobi-PCG needs thousands).
+//! 358–492 at 1e-6; Jacobi-PCG needs thousands). On a harder 360×360 photograph (coffee):
+//! 30–35 iterations per solve, about 0.15 s setup (Galerkin products) and 0.8 s solve each
+//! on the busy 2-core machine; the maps stay within 0.02 px (mean 0.0005 px) of a 1e-8
+//! solve.
 
 use super::grid::GridOperator;
 pub use super::multigrid::SolveStats;
