@@ -19,6 +19,7 @@ pub mod grid;
 pub mod multigrid;
 pub mod propagation;
 pub mod sparse;
+pub mod stencil;
 pub mod tvl1;
 pub mod variance_ratio;
 pub mod zhuo_sim;
