@@ -1,6 +1,10 @@
 //! Edge-based estimators at 360×360 (the paper's realistic image size), on a fixed
 //! procedural image: random grey disks (a dead-leaves-like scene) blurred by σ = 1.2.
 //! Run briefly: `cargo bench --bench edge -- --warm-up-time 1 --measurement-time 5`.
+//! Measured on the 2-core dev machine while it ran another job (criterion point estimates,
+//! two interleaved runs each): zhuo_sim 1.47/1.35 s → 0.74/0.74 s, variance_ratio
+//! 1.57/1.52 → 0.84/0.96, structure_guided 1.79/1.56 → 0.90/1.03, all_bases 3.98/4.27 →
+//! 2.48/2.37 (CSR/f64 multigrid → padded block stencils with an f32 preconditioner).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use dme::edge::{self, filters, EdgeConfig};
