@@ -15,9 +15,11 @@
 
 pub mod canny;
 pub mod filters;
+pub mod grid;
 pub mod multigrid;
 pub mod propagation;
 pub mod sparse;
+pub mod stencil;
 pub mod tvl1;
 pub mod variance_ratio;
 pub mod zhuo_sim;
@@ -283,6 +285,23 @@ mod tests {
         assert_eq!(zs, zhuo_sim(&img, &cfg));
         assert_eq!(vr, variance_ratio(&img, &cfg));
         assert_eq!(st, structure_guided(&img, &cfg));
+    }
+
+    #[test]
+    fn maps_do_not_depend_on_the_number_of_threads() {
+        let cfg = EdgeConfig::default();
+        let img = Plane::from_fn(61, 47, |x, y| {
+            let d = ((x as f32 - 30.0).powi(2) + (y as f32 - 20.0).powi(2)).sqrt();
+            0.3 + 0.5 / (1.0 + (-(d - 12.0) * 0.8).exp()) + 0.04 * (y as f32 * 1.3).sin()
+        });
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| all_bases(&img, &cfg))
+        };
+        assert_eq!(run(1), run(2));
     }
 
     #[test]
