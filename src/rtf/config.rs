@@ -266,3 +266,28 @@ impl RtfConfig {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_preset_is_the_papers_model() {
+        let p = Preset::Paper.config();
+        assert_eq!((p.stages, p.train.depth, p.connectivity), (3, 10, 5));
+        assert_eq!(p.basis, BasisKind::One);
+        assert_eq!(p.likelihood.k, 5);
+        assert!(!p.channels.rel_loglik && !p.channels.local_stats && !p.channels.basis_maps);
+        assert!(!p.basis_prev_stage && p.train.folds >= 2);
+        p.validate().unwrap();
+    }
+
+    #[test]
+    fn the_default_preset_is_what_a_partial_json_config_extends() {
+        // `--config` fills missing fields from the default preset, nested ones included.
+        let cfg: RtfConfig = serde_json::from_str(r#"{"train": {"depth": 4}}"#).unwrap();
+        let mut want = Preset::Default.config();
+        want.train.depth = 4;
+        assert_eq!(cfg, want);
+    }
+}
