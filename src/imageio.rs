@@ -44,7 +44,10 @@ impl ColorImage {
             .iter()
             .zip(&g.data)
             .zip(&b.data)
-            .map(|((&r, &g), &b)| 0.299 * r + 0.587 * g + 0.114 * b)
+            // 0.299 r + 0.587 g + 0.114 b, written around g so that a grey pixel (r = g = b)
+            // gives exactly g: a grey photograph saved as RGB then gives the same map, even
+            // through the edge detector's thresholds.
+            .map(|((&r, &g), &b)| g + 0.299 * (r - g) + 0.114 * (b - g))
             .collect();
         Plane::from_vec(r.width, r.height, data)
     }
