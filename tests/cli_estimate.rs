@@ -323,7 +323,7 @@ fn shipped_models_run_through_the_cli() {
             "{method}"
         );
     }
-    // The default method is the shipped RTF_K: same map as --method rtf.
+    // The default method is the shipped full method: same map as --method full.
     let out = dir.path().join("default.npy");
     assert!(run(&[
         "estimate",
@@ -334,7 +334,7 @@ fn shipped_models_run_through_the_cli() {
     .status
     .success());
     let a = dme::imageio::read_map(&out).unwrap();
-    let b = dme::imageio::read_map(&dir.path().join("rtf.npy")).unwrap();
+    let b = dme::imageio::read_map(&dir.path().join("full.npy")).unwrap();
     assert_eq!(a, b);
     // --model with a method that takes none is refused.
     let o = run(&[

@@ -20,7 +20,7 @@ pub struct Args {
     #[arg(short, long)]
     output: PathBuf,
     /// Method: rtf (L2oris+RTF_K), full (L2oris+RTF_K+Basis), ml (ML_2oris), ml1 (ML_1ori),
-    /// zhuo-sim, variance-ratio, structure [default: rtf, the best measured shipped model].
+    /// zhuo-sim, variance-ratio, structure [default: full, the best measured shipped model].
     #[arg(short, long)]
     method: Option<Method>,
     /// Model file for the rtf/full methods (default: the model shipped inside dme).
@@ -90,11 +90,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The default method: RTF_K with the shipped model (else ML_2oris). The shipped full model
-/// (edge basis) measured worse than RTF_K on the synthetic test split (MSE 0.398 vs 0.324,
-/// README), so it is selectable with `--method full` but not the default.
+/// The default method: the full method (L2oris+RTF_K+Basis) with the shipped model, else
+/// RTF_K, else ML_2oris. The shipped full model measured lower MSE than RTF_K on the
+/// synthetic test split (0.273 vs 0.341) and the realistic RGB-D set (0.867 vs 0.907; README);
+/// `--method rtf` is about twice as fast (no edge maps).
 pub fn default_method() -> Method {
-    if dme::rtf::Model::embedded(false).is_some() {
+    if dme::rtf::Model::embedded(true).is_some() {
+        Method::Full
+    } else if dme::rtf::Model::embedded(false).is_some() {
         Method::Rtf
     } else {
         Method::Ml
