@@ -173,23 +173,20 @@ impl SpatialBlur {
 
     /// `B x` of one plane.
     pub fn blur(&self, x: &Plane) -> Plane {
-        assert!(x.width == self.width && x.height == self.height);
-        let lanes: Vec<[f32; 1]> = x.data.iter().map(|&v| [v]).collect();
-        let mut out = vec![[0.0f32; 1]; lanes.len()];
-        self.gather(&lanes, &mut out, &mut Vec::new());
-        Plane::from_vec(
-            self.width,
-            self.height,
-            out.into_iter().map(|v| v[0]).collect(),
-        )
+        self.on_plane(x, |b, src, dst| b.gather(src, dst, &mut Vec::new()))
     }
 
     /// `Bᵀ y` of one plane.
     pub fn blur_adjoint(&self, y: &Plane) -> Plane {
-        assert!(y.width == self.width && y.height == self.height);
-        let lanes: Vec<[f32; 1]> = y.data.iter().map(|&v| [v]).collect();
+        self.on_plane(y, |b, src, dst| b.scatter(src, dst, &mut Vec::new()))
+    }
+
+    /// Run a one-lane operator (`gather` or `scatter`) on a plane of this operator's size.
+    fn on_plane(&self, x: &Plane, op: impl Fn(&Self, &[[f32; 1]], &mut [[f32; 1]])) -> Plane {
+        assert!(x.width == self.width && x.height == self.height);
+        let lanes: Vec<[f32; 1]> = x.data.iter().map(|&v| [v]).collect();
         let mut out = vec![[0.0f32; 1]; lanes.len()];
-        self.scatter(&lanes, &mut out, &mut Vec::new());
+        op(self, &lanes, &mut out);
         Plane::from_vec(
             self.width,
             self.height,
