@@ -60,7 +60,15 @@ fn main() {
                 m.iter().map(|p| p.data.clone()).collect()
             }
         };
-        let cfg = EdgeConfig::default();
+        // EDGE_TOL overrides the solver tolerance under test.
+        let cfg = EdgeConfig {
+            solver_tolerance: std::env::var("EDGE_TOL")
+                .ok()
+                .map_or(EdgeConfig::default().solver_tolerance, |t| {
+                    t.parse().expect("EDGE_TOL must be a number")
+                }),
+            ..Default::default()
+        };
         let m = all_bases(&img, &cfg);
         for k in 0..3 {
             let d = m[k]

@@ -24,6 +24,7 @@ pub mod plane;
 pub mod preview;
 pub mod psf;
 pub mod rtf;
+pub mod simd;
 pub mod tiling;
 pub mod timings;
 

@@ -205,34 +205,47 @@ impl<T: Real> GridOperator<T> {
         }
     }
 
-    /// Σ over the couplings (dx, dy, di, dj) accepted by `taken` of A·x, for row y of dof di, added to
-    /// `acc` (length nodes_w). Accumulates in the vector type `A`.
-    #[inline]
+    /// The couplings (dx, dy, di, dj) of dof `di` accepted by `taken`, as a row pass reads
+    /// them: (coefficient index minus the node's padded index, the neighbour unknown's
+    /// padded index minus the node's). Built once per pass, not per row: the tap
+    /// arithmetic costs more than a short coarse row.
+    fn row_couplings(
+        &self,
+        di: usize,
+        taken: impl Fn(isize, isize, usize, usize) -> bool,
+    ) -> Vec<(usize, isize)> {
+        let plane = self.plane() as isize;
+        let mut list = Vec::new();
+        for t in 0..self.taps() {
+            let (dx, dy) = self.offset(t);
+            for dj in 0..self.dofs {
+                if taken(dx, dy, di, dj) {
+                    let offset = dj as isize * plane + dy * self.pw as isize + dx;
+                    list.push((self.coef_base(t, di, dj), offset));
+                }
+            }
+        }
+        list
+    }
+
+    /// Σ over `couplings` (from [`Self::row_couplings`]) of A·x for the padded row that starts
+    /// at `row`, added to `acc` (length nodes_w). Accumulates in the vector type `A`.
+    #[inline(always)]
     fn accumulate_row<A: Real, V: Real + Into<A>>(
         &self,
         x: &[V],
-        y: usize,
-        di: usize,
-        taken: impl Fn(isize, isize, usize, usize) -> bool,
+        row: usize,
+        couplings: &[(usize, isize)],
         acc: &mut [A],
     ) where
         T: Into<A>,
     {
-        let plane = self.plane();
-        let row = self.padded(0, y);
         let w = self.nodes_w;
-        for t in 0..self.taps() {
-            let (dx, dy) = self.offset(t);
-            let shifted = (row as isize + dy * self.pw as isize + dx) as usize;
-            for dj in 0..self.dofs {
-                if !taken(dx, dy, di, dj) {
-                    continue;
-                }
-                let c = &self.coeffs[self.coef_index(t, di, dj, row)..][..w];
-                let v = &x[dj * plane + shifted..][..w];
-                for ((a, &ci), &vi) in acc.iter_mut().zip(c).zip(v) {
-                    *a += ci.into() * vi.into();
-                }
+        for &(coef, offset) in couplings {
+            let c = &self.coeffs[coef + row..][..w];
+            let v = &x[(row as isize + offset) as usize..][..w];
+            for ((a, &ci), &vi) in acc.iter_mut().zip(c).zip(v) {
+                *a += ci.into() * vi.into();
             }
         }
     }
@@ -242,14 +255,23 @@ impl<T: Real> GridOperator<T> {
     where
         T: Into<A>,
     {
+        crate::simd::dispatch(|| self.apply_kernel(x, out))
+    }
+
+    #[inline(always)]
+    fn apply_kernel<A: Real>(&self, x: &[A], out: &mut [A])
+    where
+        T: Into<A>,
+    {
         let plane = self.plane();
         let w = self.nodes_w;
         let mut acc = vec![A::default(); w];
         out.iter_mut().for_each(|o| *o = A::default());
         for di in 0..self.dofs {
+            let all = self.row_couplings(di, |_, _, _, _| true);
             for y in 0..self.nodes_h {
                 acc.iter_mut().for_each(|a| *a = A::default());
-                self.accumulate_row(x, y, di, |_, _, _, _| true, &mut acc);
+                self.accumulate_row(x, self.padded(0, y), &all, &mut acc);
                 let start = di * plane + self.padded(0, y);
                 out[start..start + w].copy_from_slice(&acc);
             }
@@ -290,19 +312,36 @@ impl<T: Real> GridOperator<T> {
     /// One Gauss–Seidel sweep for A x = b in node-major lexicographic order (node, then
     /// dof), or exactly reversed; `inv_diag` from [`Self::inverse_diagonal`].
     pub fn gauss_seidel(&self, inv_diag: &[T], x: &mut [T], b: &[T], forward: bool) {
+        crate::simd::dispatch(|| self.gauss_seidel_kernel(inv_diag, x, b, forward))
+    }
+
+    #[inline(always)]
+    fn gauss_seidel_kernel(&self, inv_diag: &[T], x: &mut [T], b: &[T], forward: bool) {
         let (w, h, dofs) = (self.nodes_w, self.nodes_h, self.dofs);
         let plane = self.plane();
-        // Per dof: b minus the couplings to other rows (gathered row-wise, vectorised).
+        // Whether the in-row coupling (dx, dj) of dof di reaches an unknown this sweep has
+        // already updated when it reaches (node, di).
+        let done = move |dx: isize, di: usize, dj: usize| {
+            if forward {
+                dx < 0 || (dx == 0 && dj < di)
+            } else {
+                dx > 0 || (dx == 0 && dj > di)
+            }
+        };
+        // Per dof: b minus every coupling whose unknown is not updated before this one — the
+        // other rows and the pending in-row ones, still old values — gathered row-wise and
+        // vectorised; only the done in-row couplings stay in the sequential loop.
         let mut s = vec![T::default(); w * dofs];
-        // The in-row couplings of dof di: (dx, coefficient plane start, dj).
-        let in_row: Vec<Vec<(isize, usize, usize)>> = (0..dofs)
+        // The done in-row couplings of dof di: (coefficient plane start, offset of the
+        // neighbour's unknown from the padded index of the node).
+        let in_row: Vec<Vec<(usize, isize)>> = (0..dofs)
+            .map(|di| self.row_couplings(di, |dx, dy, di, dj| dy == 0 && done(dx, di, dj)))
+            .collect();
+        let gathered: Vec<Vec<(usize, isize)>> = (0..dofs)
             .map(|di| {
-                (0..self.taps())
-                    .filter(|&t| self.offset(t).1 == 0)
-                    .flat_map(|t| {
-                        (0..dofs).map(move |dj| (self.offset(t).0, self.coef_base(t, di, dj), dj))
-                    })
-                    .collect()
+                self.row_couplings(di, |dx, dy, di, dj| {
+                    dy != 0 || !(done(dx, di, dj) || (dx == 0 && dj == di))
+                })
             })
             .collect();
         for step in 0..h {
@@ -311,7 +350,7 @@ impl<T: Real> GridOperator<T> {
             for di in 0..dofs {
                 let acc = &mut s[di * w..(di + 1) * w];
                 acc.iter_mut().for_each(|a| *a = T::default());
-                self.accumulate_row(x, y, di, |_, dy, _, _| dy != 0, acc);
+                self.accumulate_row(x, row, &gathered[di], acc);
                 let b_row = &b[di * plane + row..][..w];
                 acc.iter_mut().zip(b_row).for_each(|(a, &bv)| *a = bv - *a);
             }
@@ -325,11 +364,10 @@ impl<T: Real> GridOperator<T> {
                         continue;
                     }
                     let mut t = s[di * w + xi];
-                    for &(dx, start, dj) in &in_row[di] {
-                        let q = (p as isize + dx) as usize;
-                        t = t - self.coeffs[start + p] * x[dj * plane + q];
+                    for &(start, offset) in &in_row[di] {
+                        t = t - self.coeffs[start + p] * x[(p as isize + offset) as usize];
                     }
-                    x[di * plane + p] += t * inv;
+                    x[di * plane + p] = t * inv;
                 }
             }
         }
@@ -342,6 +380,11 @@ impl<T: Real> GridOperator<T> {
     /// (r_u = (t_u − A_uu x_u) − Σ_{v>u} A_uv x_v, where t_u is what the sweep solved for):
     /// together one operator pass instead of two.
     pub fn forward_sweep_from_zero(&self, inv_diag: &[T], b: &[T], x: &mut [T], r: &mut [T]) {
+        crate::simd::dispatch(|| self.forward_sweep_kernel(inv_diag, b, x, r))
+    }
+
+    #[inline(always)]
+    fn forward_sweep_kernel(&self, inv_diag: &[T], b: &[T], x: &mut [T], r: &mut [T]) {
         let (w, h, dofs) = (self.nodes_w, self.nodes_h, self.dofs);
         let plane = self.plane();
         x.iter_mut().for_each(|v| *v = T::default());
@@ -349,17 +392,22 @@ impl<T: Real> GridOperator<T> {
         let mut s = vec![T::default(); w * dofs];
         let centre = self.centre_tap();
         // In-row lower couplings of dof di: left neighbours, and earlier dofs of the node.
-        let lower: Vec<Vec<(isize, usize, usize)>> = (0..dofs)
+        let lower: Vec<Vec<(usize, isize)>> = (0..dofs)
             .map(|di| {
-                (0..self.taps())
-                    .filter(|&t| self.offset(t).1 == 0)
-                    .flat_map(|t| {
-                        let dx = self.offset(t).0;
-                        (0..dofs)
-                            .filter(move |&dj| dx < 0 || (dx == 0 && dj < di))
-                            .map(move |dj| (dx, self.coef_base(t, di, dj), dj))
-                    })
-                    .collect()
+                self.row_couplings(di, |dx, dy, di, dj| {
+                    dy == 0 && (dx < 0 || (dx == 0 && dj < di))
+                })
+            })
+            .collect();
+        let diagonal: Vec<usize> = (0..dofs).map(|d| self.coef_base(centre, d, d)).collect();
+        let above: Vec<Vec<(usize, isize)>> = (0..dofs)
+            .map(|di| self.row_couplings(di, |_, dy, _, _| dy < 0))
+            .collect();
+        let upper: Vec<Vec<(usize, isize)>> = (0..dofs)
+            .map(|di| {
+                self.row_couplings(di, |dx, dy, di, dj| {
+                    dy > 0 || (dy == 0 && (dx > 0 || (dx == 0 && dj > di)))
+                })
             })
             .collect();
         for y in 0..h {
@@ -367,7 +415,7 @@ impl<T: Real> GridOperator<T> {
             for di in 0..dofs {
                 let acc = &mut s[di * w..(di + 1) * w];
                 acc.iter_mut().for_each(|a| *a = T::default());
-                self.accumulate_row(x, y, di, |_, dy, _, _| dy < 0, acc);
+                self.accumulate_row(x, row, &above[di], acc);
                 let b_row = &b[di * plane + row..][..w];
                 acc.iter_mut().zip(b_row).for_each(|(a, &bv)| *a = bv - *a);
             }
@@ -375,14 +423,13 @@ impl<T: Real> GridOperator<T> {
                 let p = row + xi;
                 for di in 0..dofs {
                     let mut t = s[di * w + xi];
-                    for &(dx, start, dj) in &lower[di] {
-                        let q = (p as isize + dx) as usize;
-                        t = t - self.coeffs[start + p] * x[dj * plane + q];
+                    for &(coef, offset) in &lower[di] {
+                        t = t - self.coeffs[coef + p] * x[(p as isize + offset) as usize];
                     }
                     let u = di * plane + p;
                     let xu = t * inv_diag[u];
                     x[u] = xu;
-                    r[u] = t - self.coeffs[self.coef_base(centre, di, di) + p] * xu;
+                    r[u] = t - self.coeffs[diagonal[di] + p] * xu;
                 }
             }
         }
@@ -391,13 +438,7 @@ impl<T: Real> GridOperator<T> {
             let row = self.padded(0, y);
             for di in 0..dofs {
                 acc.iter_mut().for_each(|a| *a = T::default());
-                self.accumulate_row(
-                    x,
-                    y,
-                    di,
-                    |dx, dy, di, dj| dy > 0 || (dy == 0 && (dx > 0 || (dx == 0 && dj > di))),
-                    &mut acc,
-                );
+                self.accumulate_row(x, row, &upper[di], &mut acc);
                 let r_row = &mut r[di * plane + row..][..w];
                 r_row
                     .iter_mut()
@@ -446,13 +487,18 @@ pub struct Transfer {
     /// `vals[(node · fine_dofs + d) · coarse_dofs + j]` (unpadded fine numbering).
     pub vals: Vec<f64>,
     pub vals32: Vec<f32>,
+    /// Nodes per aggregate side (2 or 3).
+    pub aggregate: usize,
 }
-
-/// Nodes per aggregate side.
-pub const AGGREGATE: usize = 3;
 
 /// Vectors of a level: `fine` (padded, radius `fine_r`) ↔ coarse (padded, radius 1).
 impl Transfer {
+    /// The aggregate column of every fine column (a table: an integer division per node
+    /// costs more than the arithmetic around it).
+    fn coarse_columns(&self) -> Vec<usize> {
+        (0..self.fine_w).map(|x| x / self.aggregate).collect()
+    }
+
     /// bc = Pᵀ r.
     pub fn restrict<T: Real>(
         &self,
@@ -462,19 +508,40 @@ impl Transfer {
         coarse: &GridOperator<T>,
         bc: &mut [T],
     ) {
+        // Monomorphised on the dof counts every hierarchy has (pixels → 2 dofs → 2 dofs):
+        // loops of length 1 and 2 with run-time bounds cost more than their arithmetic.
+        match (self.fine_dofs, self.coarse_dofs) {
+            (1, 2) => self.restrict_dofs::<T, 1, 2>(vals, fine, r, coarse, bc),
+            (2, 2) => self.restrict_dofs::<T, 2, 2>(vals, fine, r, coarse, bc),
+            _ => self.restrict_dofs::<T, 0, 0>(vals, fine, r, coarse, bc),
+        }
+    }
+
+    /// [`Self::restrict`] for `FD` fine and `CD` coarse dofs per node (0: read at run time).
+    fn restrict_dofs<T: Real, const FD: usize, const CD: usize>(
+        &self,
+        vals: &[T],
+        fine: &GridOperator<T>,
+        r: &[T],
+        coarse: &GridOperator<T>,
+        bc: &mut [T],
+    ) {
         bc.iter_mut().for_each(|v| *v = T::default());
         let (fp, cp) = (fine.plane(), coarse.plane());
-        let (fd, cd) = (self.fine_dofs, self.coarse_dofs);
+        let fd = if FD > 0 { FD } else { self.fine_dofs };
+        let cd = if CD > 0 { CD } else { self.coarse_dofs };
+        let (fw, cw) = (self.fine_w, coarse.nodes_w);
+        let cols = self.coarse_columns();
         for y in 0..self.fine_h {
-            for x in 0..self.fine_w {
-                let agg = coarse.padded(x / AGGREGATE, y / AGGREGATE);
-                let p = fine.padded(x, y);
-                let node = y * self.fine_w + x;
+            let coarse_row = coarse.padded(0, y / self.aggregate);
+            let fine_row = fine.padded(0, y);
+            let row_vals = &vals[y * fw * fd * cd..][..fw * fd * cd];
+            for j in 0..cd {
+                let out = &mut bc[j * cp + coarse_row..][..cw];
                 for d in 0..fd {
-                    let rv = r[d * fp + p];
-                    let row = &vals[(node * fd + d) * cd..][..cd];
-                    for (j, &v) in row.iter().enumerate() {
-                        bc[j * cp + agg] += v * rv;
+                    let rr = &r[d * fp + fine_row..][..fw];
+                    for x in 0..fw {
+                        out[cols[x]] += row_vals[(x * fd + d) * cd + j] * rr[x];
                     }
                 }
             }
@@ -490,20 +557,37 @@ impl Transfer {
         fine: &GridOperator<T>,
         x: &mut [T],
     ) {
+        match (self.fine_dofs, self.coarse_dofs) {
+            (1, 2) => self.prolong_add_dofs::<T, 1, 2>(vals, coarse, xc, fine, x),
+            (2, 2) => self.prolong_add_dofs::<T, 2, 2>(vals, coarse, xc, fine, x),
+            _ => self.prolong_add_dofs::<T, 0, 0>(vals, coarse, xc, fine, x),
+        }
+    }
+
+    fn prolong_add_dofs<T: Real, const FD: usize, const CD: usize>(
+        &self,
+        vals: &[T],
+        coarse: &GridOperator<T>,
+        xc: &[T],
+        fine: &GridOperator<T>,
+        x: &mut [T],
+    ) {
         let (fp, cp) = (fine.plane(), coarse.plane());
-        let (fd, cd) = (self.fine_dofs, self.coarse_dofs);
+        let fd = if FD > 0 { FD } else { self.fine_dofs };
+        let cd = if CD > 0 { CD } else { self.coarse_dofs };
+        let (fw, cw) = (self.fine_w, coarse.nodes_w);
+        let cols = self.coarse_columns();
         for y in 0..self.fine_h {
-            for x_ in 0..self.fine_w {
-                let agg = coarse.padded(x_ / AGGREGATE, y / AGGREGATE);
-                let p = fine.padded(x_, y);
-                let node = y * self.fine_w + x_;
-                for d in 0..fd {
-                    let row = &vals[(node * fd + d) * cd..][..cd];
-                    let mut s = T::default();
-                    for (j, &v) in row.iter().enumerate() {
-                        s += v * xc[j * cp + agg];
+            let coarse_row = coarse.padded(0, y / self.aggregate);
+            let fine_row = fine.padded(0, y);
+            let row_vals = &vals[y * fw * fd * cd..][..fw * fd * cd];
+            for d in 0..fd {
+                let out = &mut x[d * fp + fine_row..][..fw];
+                for j in 0..cd {
+                    let cx = &xc[j * cp + coarse_row..][..cw];
+                    for i in 0..fw {
+                        out[i] += row_vals[(i * fd + d) * cd + j] * cx[cols[i]];
                     }
-                    x[d * fp + p] += s;
                 }
             }
         }
@@ -513,8 +597,22 @@ impl Transfer {
     /// the neighbouring aggregates). Coarse unknowns whose P column is zero (a dependent
     /// near-null vector) get an identity row so the level stays definite.
     pub fn galerkin(&self, a: &GridOperator<f64>) -> GridOperator<f64> {
-        assert!(a.radius <= AGGREGATE);
-        let (fw, fh, fd, cd) = (self.fine_w, self.fine_h, self.fine_dofs, self.coarse_dofs);
+        match (self.fine_dofs, self.coarse_dofs) {
+            (1, 2) => self.galerkin_dofs::<1, 2>(a),
+            (2, 2) => self.galerkin_dofs::<2, 2>(a),
+            _ => self.galerkin_dofs::<0, 0>(a),
+        }
+    }
+
+    /// [`Self::galerkin`] for `FD` fine and `CD` coarse dofs per node (0: read at run time).
+    fn galerkin_dofs<const FD: usize, const CD: usize>(
+        &self,
+        a: &GridOperator<f64>,
+    ) -> GridOperator<f64> {
+        assert!(a.radius <= self.aggregate);
+        let fd = if FD > 0 { FD } else { self.fine_dofs };
+        let cd = if CD > 0 { CD } else { self.coarse_dofs };
+        let (fw, fh) = (self.fine_w, self.fine_h);
         let mut ac = GridOperator::<f64>::new(self.coarse_w, self.coarse_h, cd, 1);
         // Every coupling (dx, dy, di, dj) with where its coefficient sits relative to p;
         // couplings to nodes outside the grid are stored as zero, so no bounds checks.
@@ -531,9 +629,10 @@ impl Transfer {
         let cw = self.coarse_w;
         let block = 9 * cd * cd;
         let mut row_acc = vec![0.0; cw * block];
+        let cols = self.coarse_columns();
         for cy in 0..self.coarse_h {
             row_acc.iter_mut().for_each(|v| *v = 0.0);
-            for y in cy * AGGREGATE..((cy + 1) * AGGREGATE).min(fh) {
+            for y in cy * self.aggregate..((cy + 1) * self.aggregate).min(fh) {
                 let p0 = a.padded(0, y);
                 for &(dx, dy, di, dj, base) in &couplings {
                     let plane = &a.coeffs[base + p0..][..fw];
@@ -542,22 +641,24 @@ impl Transfer {
                         continue;
                     }
                     let qy = qy as usize;
-                    let crow = (qy / AGGREGATE + 1 - cy) * 3;
+                    let crow = (qy / self.aggregate + 1 - cy) * 3;
+                    let node_vals = fd * cd;
+                    let vy = &self.vals[y * fw * node_vals..][..fw * node_vals];
+                    let vq = &self.vals[qy * fw * node_vals..][..fw * node_vals];
                     for (x, &c) in plane.iter().enumerate() {
                         if c == 0.0 {
                             continue;
                         }
                         let qx = (x as isize + dx) as usize;
-                        let cx = x / AGGREGATE;
-                        let ctap = crow + qx / AGGREGATE + 1 - cx;
-                        let pi = &self.vals[((y * fw + x) * fd + di) * cd..][..cd];
-                        let qj = &self.vals[((qy * fw + qx) * fd + dj) * cd..][..cd];
-                        let local = &mut row_acc[cx * block..][..block];
-                        for (i, &pv) in pi.iter().enumerate() {
-                            let cp = c * pv;
-                            let out = &mut local[(ctap * cd + i) * cd..][..cd];
-                            for (l, &qv) in out.iter_mut().zip(qj) {
-                                *l += cp * qv;
+                        let cx = cols[x];
+                        let ctap = crow + cols[qx] + 1 - cx;
+                        let pi = &vy[(x * fd + di) * cd..][..cd];
+                        let qj = &vq[(qx * fd + dj) * cd..][..cd];
+                        let out = &mut row_acc[(cx * 9 + ctap) * cd * cd..][..cd * cd];
+                        for i in 0..cd {
+                            let cp = c * pi[i];
+                            for l in 0..cd {
+                                out[i * cd + l] += cp * qj[l];
                             }
                         }
                     }

@@ -21,22 +21,40 @@
 //! Zhuo–Sim 2.46 / 1.89 → 1.37 / 1.22, variance ratio 2.43 / 2.12 → 1.45 / 1.27,
 //! structure-guided 2.87 / 2.46 → 1.54 / 1.34, all three 8.30 / 6.97 → 4.30 / 3.56.
 
-use super::grid::{self, GridOperator, Transfer};
+use super::grid::{GridOperator, Transfer};
 pub use super::sparse::Csr;
 use super::sparse::{cholesky, cholesky_solve};
 pub use super::stencil::Stencil;
 
-/// Nodes per aggregate side.
-const AGGREGATE: usize = grid::AGGREGATE;
+/// Aggregate side of the transfer below `level`: 3×3 pixels, then 2×2 coarse nodes.
+///
+/// Why: the coarse levels' coarsening limits convergence more than the finest one does.
+/// Measured at tolerance 1e-2 (iterations of the three solves; coffee 360×360 and two
+/// 239×239 synthetic images): 3×3 everywhere 32–35, 20–24, 22–28; 3×3 then 2×2 (with the
+/// correction ×1.5 below) 16–22, 10–11, 12–16, 25 % less CPU per image; 2×2 everywhere
+/// needs fewer iterations still (11–14) but costs more per cycle, the W-cycle visiting the
+/// larger coarse levels more often.
+fn aggregate_side(level: usize) -> usize {
+    if level == 0 {
+        3
+    } else {
+        2
+    }
+}
+
 /// Largest coarsest level solved densely (unknowns).
 const COARSEST_UNKNOWNS: usize = 400;
 
 /// Tentative prolongator over 3×3 node aggregates: per aggregate, the near-null vectors
 /// restricted to it, orthonormalised (Gram–Schmidt); their coefficients become the coarse
 /// near-null vectors. A dependent vector (e.g. a flat guide) gets a zero column.
-fn tentative(level: &GridOperator<f64>, near_null: &[Vec<f64>]) -> (Transfer, Vec<Vec<f64>>) {
+fn tentative(
+    level: &GridOperator<f64>,
+    near_null: &[Vec<f64>],
+    aggregate: usize,
+) -> (Transfer, Vec<Vec<f64>>) {
     let (w, h, dofs) = (level.nodes_w, level.nodes_h, level.dofs);
-    let (cw, ch) = (w.div_ceil(AGGREGATE), h.div_ceil(AGGREGATE));
+    let (cw, ch) = (w.div_ceil(aggregate), h.div_ceil(aggregate));
     let nv = near_null.len();
     let nc = cw * ch * nv;
     // Rows of P: for each fine unknown, its nv entries in its aggregate's columns.
@@ -46,8 +64,8 @@ fn tentative(level: &GridOperator<f64>, near_null: &[Vec<f64>]) -> (Transfer, Ve
     for cy in 0..ch {
         for cx in 0..cw {
             members.clear();
-            for y in cy * AGGREGATE..((cy + 1) * AGGREGATE).min(h) {
-                for x in cx * AGGREGATE..((cx + 1) * AGGREGATE).min(w) {
+            for y in cy * aggregate..((cy + 1) * aggregate).min(h) {
+                for x in cx * aggregate..((cx + 1) * aggregate).min(w) {
                     for d in 0..dofs {
                         members.push((y * w + x) * dofs + d);
                     }
@@ -88,6 +106,7 @@ fn tentative(level: &GridOperator<f64>, near_null: &[Vec<f64>]) -> (Transfer, Ve
         coarse_dofs: nv,
         vals32: p_vals.iter().map(|&v| v as f32).collect(),
         vals: p_vals,
+        aggregate,
     };
     (transfer, coarse_null)
 }
@@ -143,7 +162,8 @@ impl Hierarchy {
             if l.unknowns() <= COARSEST_UNKNOWNS || (l.nodes_w == 1 && l.nodes_h == 1) {
                 break;
             }
-            let (transfer, coarse_null) = tentative(l, &near_null);
+            let aggregate = aggregate_side(levels.len());
+            let (transfer, coarse_null) = tentative(l, &near_null, aggregate);
             let ac = transfer.galerkin(l);
             levels.push(Level::new(l));
             transfers.push(transfer);
@@ -162,10 +182,11 @@ impl Hierarchy {
             // 44 iterations, V-cycle with correction ×1.5 32, W-cycle 26 at the same cost.
             cycle_index: 2,
             // Over-correction: the piecewise-affine coarse space undershoots smooth errors.
-            // Measured at tolerance 1e-2: coffee 360×360 39–41 → 30–35 iterations, three
-            // 239×239 synthetic images 15–30 → 12–24; the map stays within 0.02 px of a
-            // 1e-8 solve (×1.4 gains one more iteration, max error 0.019 px).
-            correction_scale: 1.3,
+            // With the 3×3-then-2×2 aggregates, at tolerance 1e-2 (coffee 360×360):
+            // ×1.3 20–25 iterations, ×1.5 16–22, ×1.6 15–20 with larger errors.
+            // Against a 1e-8 solve the maps stay within 0.005 px on average images and
+            // 0.12 px at one pixel of coffee (mean 0.0002 px).
+            correction_scale: 1.5,
         }
     }
 
@@ -403,13 +424,13 @@ mod tests {
         let (w, h) = (40, 37);
         let fine = poisson(w, h).to_grid();
         let ramp: Vec<f64> = (0..w * h).map(|p| (p % w) as f64 / w as f64).collect();
-        let (t, _) = tentative(&fine, &[vec![1.0; w * h], ramp]);
+        let (t, _) = tentative(&fine, &[vec![1.0; w * h], ramp], 3);
         let ac = t.galerkin(&fine);
         let nc = ac.unknowns();
         // Coarse unknowns whose P column is zero (a ramp constant over a one-column
         // aggregate) are pinned to the identity: leave them out of the comparison.
         let (cw, nv) = (t.coarse_w, t.coarse_dofs);
-        let agg_of = |node: usize| ((node / w) / AGGREGATE) * cw + (node % w) / AGGREGATE;
+        let agg_of = |node: usize| ((node / w) / 3) * cw + (node % w) / 3;
         let mut ptp = vec![0.0; nc * nv];
         for node in 0..w * h {
             let row = &t.vals[node * nv..][..nv];
@@ -465,7 +486,7 @@ mod tests {
     fn the_sweep_from_zero_equals_a_plain_sweep_and_its_residual() {
         let fine = poisson(13, 10).to_grid();
         let ramp: Vec<f64> = (0..130).map(|p| (p % 13) as f64 / 13.0).collect();
-        let (t, _) = tentative(&fine, &[vec![1.0; 130], ramp]);
+        let (t, _) = tentative(&fine, &[vec![1.0; 130], ramp], 3);
         // Both block sizes: the pixel level and a two-dof coarse level.
         for op in [fine.clone(), t.galerkin(&fine)] {
             let n = op.unknowns();

@@ -8,6 +8,13 @@ use crate::plane::Plane;
 
 /// The structure component u of `image`.
 pub fn structure_component(image: &Plane, lambda: f64, iterations: usize) -> Plane {
+    crate::simd::dispatch(|| structure_kernel(image, lambda, iterations))
+}
+
+/// Row by row with the boundary cases outside the loops, so every loop vectorises; the
+/// arithmetic per pixel is the textbook one, in the same order.
+#[inline(always)]
+fn structure_kernel(image: &Plane, lambda: f64, iterations: usize) -> Plane {
     let (w, h) = (image.width, image.height);
     let n = w * h;
     let f = &image.data;
@@ -15,43 +22,75 @@ pub fn structure_component(image: &Plane, lambda: f64, iterations: usize) -> Pla
     let mut u_bar = f.clone();
     let mut px = vec![0f32; n];
     let mut py = vec![0f32; n];
+    if n == 0 {
+        return Plane::from_vec(w, h, u);
+    }
     // τσ‖∇‖² ≤ 1 with ‖∇‖² ≤ 8.
     let tau = 0.35f32;
     let sigma = 0.35f32;
     let shrink = tau * lambda as f32;
+    let (mut gx, mut gy, mut div) = (vec![0f32; w], vec![0f32; w], vec![0f32; w]);
     for _ in 0..iterations {
         // Dual ascent on p, then projection onto |p| ≤ 1 (forward differences, Neumann).
         for y in 0..h {
+            let row = &u_bar[y * w..][..w];
+            for x in 0..w - 1 {
+                gx[x] = row[x + 1] - row[x];
+            }
+            gx[w - 1] = 0.0;
+            if y + 1 < h {
+                let next = &u_bar[(y + 1) * w..][..w];
+                for x in 0..w {
+                    gy[x] = next[x] - row[x];
+                }
+            } else {
+                gy.iter_mut().for_each(|g| *g = 0.0);
+            }
+            let pxr = &mut px[y * w..][..w];
+            let pyr = &mut py[y * w..][..w];
             for x in 0..w {
-                let i = y * w + x;
-                let gx = if x + 1 < w {
-                    u_bar[i + 1] - u_bar[i]
-                } else {
-                    0.0
-                };
-                let gy = if y + 1 < h {
-                    u_bar[i + w] - u_bar[i]
-                } else {
-                    0.0
-                };
-                let (qx, qy) = (px[i] + sigma * gx, py[i] + sigma * gy);
+                let (qx, qy) = (pxr[x] + sigma * gx[x], pyr[x] + sigma * gy[x]);
                 let norm = (qx * qx + qy * qy).sqrt().max(1.0);
-                px[i] = qx / norm;
-                py[i] = qy / norm;
+                pxr[x] = qx / norm;
+                pyr[x] = qy / norm;
             }
         }
         // Primal descent with div p = −∇ᵀp, then the L1 prox (shrink towards f).
         for y in 0..h {
+            let pxr = &px[y * w..][..w];
+            // The x part: p_x at x (zero in the last column) minus p_x at x − 1.
             for x in 0..w {
-                let i = y * w + x;
-                let mut div = 0.0;
-                div += if x + 1 < w { px[i] } else { 0.0 } - if x > 0 { px[i - 1] } else { 0.0 };
-                div += if y + 1 < h { py[i] } else { 0.0 } - if y > 0 { py[i - w] } else { 0.0 };
-                let old = u[i];
-                let v = old + tau * div - f[i];
-                let new = f[i] + v.signum() * (v.abs() - shrink).max(0.0);
-                u[i] = new;
-                u_bar[i] = 2.0 * new - old;
+                let here = if x + 1 < w { pxr[x] } else { 0.0 };
+                let left = if x > 0 { pxr[x - 1] } else { 0.0 };
+                div[x] = here - left;
+            }
+            let pyr = &py[y * w..][..w];
+            let zeros;
+            let (here, above): (&[f32], &[f32]) = match (y + 1 < h, y > 0) {
+                (true, true) => (pyr, &py[(y - 1) * w..][..w]),
+                (true, false) => {
+                    zeros = vec![0f32; w];
+                    (pyr, &zeros)
+                }
+                (false, true) => {
+                    zeros = vec![0f32; w];
+                    (&zeros, &py[(y - 1) * w..][..w])
+                }
+                (false, false) => {
+                    zeros = vec![0f32; w];
+                    (&zeros, &zeros)
+                }
+            };
+            let ur = &mut u[y * w..][..w];
+            let ubr = &mut u_bar[y * w..][..w];
+            let fr = &f[y * w..][..w];
+            for x in 0..w {
+                let d = div[x] + (here[x] - above[x]);
+                let old = ur[x];
+                let v = old + tau * d - fr[x];
+                let new = fr[x] + v.signum() * (v.abs() - shrink).max(0.0);
+                ur[x] = new;
+                ubr[x] = 2.0 * new - old;
             }
         }
     }
@@ -61,6 +100,67 @@ pub fn structure_component(image: &Plane, lambda: f64, iterations: usize) -> Pla
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The per-pixel textbook loop the row kernel replaced.
+    fn reference(image: &Plane, lambda: f64, iterations: usize) -> Plane {
+        let (w, h) = (image.width, image.height);
+        let f = &image.data;
+        let (mut u, mut u_bar) = (f.clone(), f.clone());
+        let (mut px, mut py) = (vec![0f32; w * h], vec![0f32; w * h]);
+        let (tau, sigma) = (0.35f32, 0.35f32);
+        let shrink = tau * lambda as f32;
+        for _ in 0..iterations {
+            for y in 0..h {
+                for x in 0..w {
+                    let i = y * w + x;
+                    let gx = if x + 1 < w {
+                        u_bar[i + 1] - u_bar[i]
+                    } else {
+                        0.0
+                    };
+                    let gy = if y + 1 < h {
+                        u_bar[i + w] - u_bar[i]
+                    } else {
+                        0.0
+                    };
+                    let (qx, qy) = (px[i] + sigma * gx, py[i] + sigma * gy);
+                    let norm = (qx * qx + qy * qy).sqrt().max(1.0);
+                    px[i] = qx / norm;
+                    py[i] = qy / norm;
+                }
+            }
+            for y in 0..h {
+                for x in 0..w {
+                    let i = y * w + x;
+                    let mut div = 0.0;
+                    div +=
+                        if x + 1 < w { px[i] } else { 0.0 } - if x > 0 { px[i - 1] } else { 0.0 };
+                    div +=
+                        if y + 1 < h { py[i] } else { 0.0 } - if y > 0 { py[i - w] } else { 0.0 };
+                    let old = u[i];
+                    let v = old + tau * div - f[i];
+                    let new = f[i] + v.signum() * (v.abs() - shrink).max(0.0);
+                    u[i] = new;
+                    u_bar[i] = 2.0 * new - old;
+                }
+            }
+        }
+        Plane::from_vec(w, h, u)
+    }
+
+    #[test]
+    fn the_row_kernel_gives_the_textbook_loop_bit_for_bit() {
+        for &(w, h) in &[(1, 1), (1, 7), (6, 1), (2, 2), (37, 23)] {
+            let img = Plane::from_fn(w, h, |x, y| {
+                (((x * 31 + y * 17) % 13) as f32 / 13.0) + 0.1 * (x as f32 * 0.7).sin()
+            });
+            assert_eq!(
+                structure_component(&img, 0.7, 25),
+                reference(&img, 0.7, 25),
+                "{w}x{h}"
+            );
+        }
+    }
 
     #[test]
     fn removes_fine_texture_and_keeps_a_large_step() {

@@ -375,7 +375,7 @@ mod avx2_tests {
 
     #[test]
     fn avx2_kernel_matches_the_portable_one() {
-        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+        if !crate::simd::avx2_fma() {
             return;
         }
         let n = 20;

@@ -204,7 +204,7 @@ pub fn compute_feature_banded(
     let mut radii_out = vec![Plane::new(w, h); k];
     let mut rel_out = vec![Plane::new(w, h); k];
     let band_rows = band_rows.clamp(1, h);
-    let use_fma = fma_available();
+    let use_fma = crate::simd::avx2_fma();
     let mut y0 = 0;
     while y0 < h {
         let y1 = (y0 + band_rows).min(h);
@@ -260,17 +260,6 @@ pub fn compute_feature_banded(
         rel_loglik: rel_out,
         noise_sigma: sigma,
     })
-}
-
-fn fma_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
 }
 
 struct RowScratch {
