@@ -107,6 +107,87 @@ pub fn matting_laplacian(guide: &Plane, epsilon: f64) -> Stencil {
     s
 }
 
+/// [`matting_laplacian`] straight into the solver's padded planes, row by row: per window
+/// its mean and 1/(σ² + ε/9) once, then for every upper coupling (dx, dy) the sum over the
+/// windows holding both pixels, vectorised along the row. Why: the per-window scatter of
+/// 81 entries, then the copy into planes, cost a tenth of a whole edge map.
+pub fn matting_laplacian_grid(guide: &Plane, epsilon: f64) -> GridOperator<f64> {
+    crate::simd::dispatch(|| matting_laplacian_grid_kernel(guide, epsilon))
+}
+
+#[inline(always)]
+fn matting_laplacian_grid_kernel(guide: &Plane, epsilon: f64) -> GridOperator<f64> {
+    let (w, h) = (guide.width, guide.height);
+    let mut g = GridOperator::<f64>::new(w, h, 1, 2);
+    if w < 3 || h < 3 {
+        return g;
+    }
+    let img: Vec<f64> = guide.data.iter().map(|&v| v as f64).collect();
+    // Window statistics at every valid centre (1 ≤ x ≤ w − 2, 1 ≤ y ≤ h − 2), summed in the
+    // same order as the reference assembly.
+    let mut mean = vec![0.0; w * h];
+    let mut inv = vec![0.0; w * h];
+    for cy in 1..h - 1 {
+        for cx in 1..w - 1 {
+            let mut vals = [0f64; 9];
+            for dy in 0..3 {
+                for dx in 0..3 {
+                    vals[dy * 3 + dx] = img[(cy + dy - 1) * w + cx + dx - 1];
+                }
+            }
+            let m = vals.iter().sum::<f64>() / 9.0;
+            let var = vals.iter().map(|v| (v - m).powi(2)).sum::<f64>() / 9.0;
+            mean[cy * w + cx] = m;
+            inv[cy * w + cx] = 1.0 / (var + epsilon / 9.0);
+        }
+    }
+    let centre = g.centre_tap();
+    let plane = g.plane();
+    for t in centre..g.taps() {
+        let (dx, dy) = g.offset(t);
+        let delta = if t == centre { 1.0 } else { 0.0 };
+        for y in 0..h {
+            let qy = y as isize + dy;
+            if qy >= h as isize {
+                continue;
+            }
+            let qy = qy as usize;
+            let row_start = t * plane + g.padded(0, y);
+            let out = &mut g.coeffs[row_start..][..w];
+            let here = &img[y * w..][..w];
+            let there_row = &img[qy * w..][..w];
+            // Window centres holding (x, y) and (x + dx, qy): rows within 1 of both.
+            for cy in qy.max(1) - 1..=(y + 1).min(h - 2) {
+                if cy < qy.saturating_sub(1) || cy == 0 {
+                    continue;
+                }
+                let m_row = &mean[cy * w..][..w];
+                let i_row = &inv[cy * w..][..w];
+                for ox in dx.max(0) - 1..=dx.min(0) + 1 {
+                    // Centre column x + ox in [1, w − 2]; then x + dx is inside too.
+                    let x0 = (1 - ox).max(0) as usize;
+                    let x1 = (w as isize - 2 - ox).min(w as isize - 1);
+                    if x1 < x0 as isize {
+                        continue;
+                    }
+                    let n = x1 as usize + 1 - x0;
+                    let c0 = (x0 as isize + ox) as usize;
+                    let j0 = (x0 as isize + dx) as usize;
+                    let cells = out[x0..][..n]
+                        .iter_mut()
+                        .zip(&here[x0..][..n])
+                        .zip(&there_row[j0..][..n])
+                        .zip(m_row[c0..][..n].iter().zip(&i_row[c0..][..n]));
+                    for (((o, &a), &b), (&mu, &iv)) in cells {
+                        *o += delta - (1.0 + (a - mu) * (b - mu) * iv) / 9.0;
+                    }
+                }
+            }
+        }
+    }
+    g
+}
+
 /// The matting Laplacian of one guide with its multigrid hierarchy, reusable for several
 /// sparse maps (Zhuo–Sim and variance ratio share the input image as guide).
 pub struct MattingSystem {
@@ -117,7 +198,7 @@ pub struct MattingSystem {
 impl MattingSystem {
     pub fn new(guide: &Plane, epsilon: f64) -> Self {
         MattingSystem {
-            laplacian: matting_laplacian(guide, epsilon).to_grid(),
+            laplacian: matting_laplacian_grid(guide, epsilon),
             guide: guide.data.iter().map(|&v| v as f64).collect(),
         }
     }
@@ -208,6 +289,26 @@ mod tests {
             lambda: 1e-3,
             tolerance: 1e-6,
             max_iterations: 1000,
+        }
+    }
+
+    #[test]
+    fn the_row_wise_assembly_equals_the_window_scatter() {
+        for &(w, h) in &[(3, 3), (4, 7), (9, 5), (23, 17)] {
+            let g = Plane::from_fn(w, h, |x, y| ((x * 37 + y * 91) % 17) as f32 / 17.0);
+            let reference = matting_laplacian(&g, 1e-7).to_grid();
+            let fast = matting_laplacian_grid(&g, 1e-7);
+            for y in 0..h {
+                for x in 0..w {
+                    for t in 0..reference.taps() {
+                        let (a, b) = (reference.get(t, 0, 0, x, y), fast.get(t, 0, 0, x, y));
+                        assert!(
+                            (a - b).abs() <= 1e-9 * (1.0 + a.abs()),
+                            "{w}x{h} ({x}, {y}) tap {t}: {a} vs {b}"
+                        );
+                    }
+                }
+            }
         }
     }
 

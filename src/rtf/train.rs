@@ -6,7 +6,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::config::RtfConfig;
+use super::config::{RtfConfig, TrainConfig};
 use super::data::{basis_map_count, stage_inputs, BaseInputs, StageInputs};
 use super::factors::{project_leaf, FactorLayout};
 use super::lbfgs;
@@ -112,6 +112,17 @@ pub fn train(
         let (stage, rep) = train_stage(cfg, m, None, tr.clone(), va.clone(), progress);
         if m + 1 < cfg.stages {
             if folds >= 2 && train.len() >= 2 * folds {
+                // The cross-fitting models stand in for this stage on images it has not
+                // seen: grown to the depth validation chose for it, with no validation of
+                // their own (it would pick that depth again, at the cost of the deeper
+                // rounds and the polish).
+                let fold_cfg = RtfConfig {
+                    train: TrainConfig {
+                        depth: rep.depth_used,
+                        ..cfg.train.clone()
+                    },
+                    ..cfg.clone()
+                };
                 for f in 0..folds {
                     let inside: Vec<_> = tr
                         .iter()
@@ -120,7 +131,7 @@ pub fn train(
                         .map(|(_, x)| x.clone())
                         .collect();
                     let (fold_stage, _) =
-                        train_stage(cfg, m, Some(f), inside, va.clone(), progress);
+                        train_stage(&fold_cfg, m, Some(f), inside, Vec::new(), progress);
                     let preds: Vec<(usize, Plane)> = tr
                         .par_iter()
                         .enumerate()
