@@ -234,7 +234,7 @@ impl Hierarchy {
 
     /// x = M⁻¹ b over padded vectors of `level`, one symmetric cycle from a zero start;
     /// `ws[0]` is this level's scratch.
-    fn vcycle(&self, level: usize, b: &[f32], x: &mut [f32], ws: &mut [Scratch]) {
+    fn vcycle(&self, level: usize, b: &[f32], x: &mut [f32], ws: &mut [Scratch], scale: f32) {
         let l = &self.levels[level];
         let (mine, deeper) = ws.split_first_mut().expect("one scratch per level");
         if level + 1 == self.levels.len() {
@@ -251,26 +251,25 @@ impl Hierarchy {
         let t = &self.transfers[level];
         let c = &self.levels[level + 1].op;
         t.restrict(&t.vals32, &l.op, r, c, bc);
-        self.vcycle(level + 1, bc, xc, deeper);
+        self.vcycle(level + 1, bc, xc, deeper, scale);
         if self.cycle_index > 1 && level + 2 < self.levels.len() {
             // W-cycle: a second coarse pass on what the first left.
             c.apply(xc, rc);
             rc.iter_mut()
                 .zip(bc.iter())
                 .for_each(|(ri, &bi)| *ri = bi - *ri);
-            self.vcycle(level + 1, rc, dc, deeper);
+            self.vcycle(level + 1, rc, dc, deeper, scale);
             xc.iter_mut().zip(dc.iter()).for_each(|(a, d)| *a += d);
         }
-        let scale = self.correction_scale;
         xc.iter_mut().for_each(|v| *v *= scale);
         t.prolong_add(&t.vals32, c, xc, &l.op, x);
         l.op.gauss_seidel(&l.inv_diag, x, b, false);
     }
 
     /// z = M⁻¹ r on the finest level (padded double-precision vectors).
-    fn precondition(&self, r: &[f64], z: &mut [f64], ws: &mut Workspace) {
+    fn precondition(&self, r: &[f64], z: &mut [f64], ws: &mut Workspace, scale: f32) {
         ws.b.iter_mut().zip(r).for_each(|(b, &v)| *b = v as f32);
-        self.vcycle(0, &ws.b, &mut ws.x, &mut ws.levels);
+        self.vcycle(0, &ws.b, &mut ws.x, &mut ws.levels, scale);
         z.iter_mut()
             .zip(&ws.x)
             .for_each(|(zi, &xi)| *zi = xi as f64);
@@ -303,6 +302,8 @@ pub struct SolveStats {
     pub relative_residual: f64,
     pub converged: bool,
     pub levels: usize,
+    /// CG broke down with the over-correcting cycle and restarted with the plain one.
+    pub restarted: bool,
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -325,6 +326,7 @@ pub fn pcg(
         relative_residual: 0.0,
         converged: true,
         levels: h.depth(),
+        restarted: false,
     };
     if bnorm == 0.0 {
         x.iter_mut().for_each(|v| *v = 0.0);
@@ -340,7 +342,8 @@ pub fn pcg(
     let mut z = vec![0.0; len];
     let mut q = vec![0.0; len];
     let mut ws = h.workspace();
-    h.precondition(&r, &mut z, &mut ws);
+    let mut scale = h.correction_scale;
+    h.precondition(&r, &mut z, &mut ws, scale);
     let mut p = z.clone();
     let mut r_prev = r.clone();
     let mut rz = dot(&r, &z);
@@ -348,7 +351,17 @@ pub fn pcg(
     while rnorm > tolerance * bnorm && stats.iterations < max_iterations {
         h.apply(&p, &mut q);
         let pq = dot(&p, &q);
-        if pq <= 0.0 || !pq.is_finite() || rz <= 0.0 {
+        if pq <= 0.0 || !pq.is_finite() || rz <= 0.0 || !rz.is_finite() {
+            // The over-correcting cycle is not definite on every operator (measured on none
+            // of our images, but possible): restart from here with the plain cycle, which is.
+            if scale != 1.0 {
+                scale = 1.0;
+                stats.restarted = true;
+                h.precondition(&r, &mut z, &mut ws, scale);
+                p.copy_from_slice(&z);
+                rz = dot(&r, &z);
+                continue;
+            }
             break;
         }
         let alpha = rz / pq;
@@ -362,7 +375,7 @@ pub fn pcg(
         if rnorm <= tolerance * bnorm {
             break;
         }
-        h.precondition(&r, &mut z, &mut ws);
+        h.precondition(&r, &mut z, &mut ws, scale);
         let rz_new = dot(&r, &z);
         let beta = ((rz_new - dot(&z, &r_prev)) / rz).max(0.0);
         rz = rz_new;
@@ -559,6 +572,27 @@ mod tests {
             .sqrt();
         assert!(res <= 1.01e-8 * dot(&b, &b).sqrt(), "residual {res}");
         assert!(stats.iterations < 100, "{stats:?}");
+    }
+
+    #[test]
+    fn a_breakdown_of_the_over_correcting_cycle_restarts_with_the_plain_one() {
+        // Four levels, so the W-cycle's second coarse pass (2M − MAM) can lose definiteness.
+        let (w, h) = (150, 120);
+        let s = poisson(w, h);
+        let mut hier = Hierarchy::from_stencil(s, vec![vec![1.0; w * h]]);
+        assert!(hier.depth() >= 4);
+        // Far too strong a correction: the cycle is no longer definite.
+        hier.correction_scale = 4.0;
+        let mut b = vec![0.0; w * h];
+        b[5 * w + 3] = 1.0;
+        b[40 * w + 60] = -0.5;
+        let mut x = vec![0.0; w * h];
+        let stats = pcg(&hier, &b, &mut x, 1e-8, 500);
+        assert!(stats.restarted && stats.converged, "{stats:?}");
+        hier.correction_scale = 1.0;
+        let mut plain = vec![0.0; w * h];
+        let reference = pcg(&hier, &b, &mut plain, 1e-8, 500);
+        assert!(!reference.restarted && reference.converged, "{reference:?}");
     }
 
     #[test]

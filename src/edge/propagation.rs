@@ -218,6 +218,7 @@ impl MattingSystem {
             relative_residual: 0.0,
             converged: true,
             levels: 0,
+            restarted: false,
         };
         let Some(mean) = sparse.mean() else {
             return (Plane::filled(w, h, fallback), trivial);
@@ -260,10 +261,10 @@ impl MattingSystem {
                 stats.levels,
                 setup,
                 solve_start.elapsed(),
-                if stats.converged {
-                    ""
-                } else {
-                    " (NOT converged)"
+                match (stats.converged, stats.restarted) {
+                    (true, false) => "",
+                    (true, true) => " (restarted with the plain cycle)",
+                    (false, _) => " (NOT converged)",
                 }
             );
         }
