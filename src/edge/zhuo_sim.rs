@@ -90,22 +90,28 @@ pub fn sparse_bilateral(
             (-d * d / (2.0 * range_sigma * range_sigma)).exp() as f32
         })
         .collect();
+    // The known columns of every row, ascending: the window visits only those (a few per
+    // cent of its pixels), in the same order as a scan of the whole window.
+    let known: Vec<Vec<isize>> = (0..h)
+        .map(|y| {
+            (0..w)
+                .filter(|&x| sparse.mask[y * w + x])
+                .map(|x| x as isize)
+                .collect()
+        })
+        .collect();
     let mut out = sparse.clone();
     for y in 0..h as isize {
-        for x in 0..w as isize {
+        for &x in &known[y as usize] {
             let p = y as usize * w + x as usize;
-            if !sparse.mask[p] {
-                continue;
-            }
             let gp = guide.data[p];
             let (mut num, mut den) = (0f32, 0f32);
             for qy in (y - rad).max(0)..=(y + rad).min(h as isize - 1) {
                 let srow = ((qy - y + rad) as usize) * side;
-                for qx in (x - rad).max(0)..=(x + rad).min(w as isize - 1) {
+                let row = &known[qy as usize];
+                let first = row.partition_point(|&k| k < x - rad);
+                for &qx in row[first..].iter().take_while(|&&k| k <= x + rad) {
                     let q = qy as usize * w + qx as usize;
-                    if !sparse.mask[q] {
-                        continue;
-                    }
                     let diff = ((guide.data[q] - gp).abs().min(1.0) * BINS as f32) as usize;
                     let wgt = spatial[srow + (qx - x + rad) as usize] * range[diff];
                     num += wgt * sparse.values.data[q];
