@@ -475,8 +475,9 @@ impl<T: Real> GridOperator<T> {
     }
 }
 
-/// The tentative prolongator from a level to its 3×3-aggregate coarse level: each fine
+/// The tentative prolongator from a level to its aggregate coarse level: each fine
 /// unknown (node, d) is a combination of its aggregate's `coarse_dofs` unknowns.
+#[derive(Clone, Debug)]
 pub struct Transfer {
     pub fine_w: usize,
     pub fine_h: usize,
@@ -594,8 +595,8 @@ impl Transfer {
     }
 
     /// The Galerkin coarse operator Pᵀ A P (radius 1: a fine radius ≤ 3 reaches at most
-    /// the neighbouring aggregates). Coarse unknowns whose P column is zero (a dependent
-    /// near-null vector) get an identity row so the level stays definite.
+    /// the neighbouring aggregates). Unknowns whose P column is zero are left with an empty
+    /// row: see [`GridOperator::pin_empty_unknowns`].
     pub fn galerkin(&self, a: &GridOperator<f64>) -> GridOperator<f64> {
         match (self.fine_dofs, self.coarse_dofs) {
             (1, 2) => self.galerkin_dofs::<1, 2>(a),
@@ -676,14 +677,77 @@ impl Transfer {
                         }
                     }
                 }
-                for i in 0..cd {
-                    let k = ac.plane_start(4, i, i) + ac.padded(cx, cy);
-                    if ac.coeffs[k] <= 0.0 {
-                        ac.coeffs[k] = 1.0;
+            }
+        }
+        ac
+    }
+
+    /// Pᵀ D P for a block-diagonal D on the fine level (`blocks[node · fd² + d · fd + e]`):
+    /// block-diagonal on the coarse level, each aggregate's `cd × cd` block.
+    pub fn restrict_blocks(&self, blocks: &[f64]) -> Vec<f64> {
+        let (fd, cd) = (self.fine_dofs, self.coarse_dofs);
+        let mut out = vec![0.0; self.coarse_w * self.coarse_h * cd * cd];
+        for y in 0..self.fine_h {
+            for x in 0..self.fine_w {
+                let node = y * self.fine_w + x;
+                let block = &blocks[node * fd * fd..][..fd * fd];
+                if block.iter().all(|&v| v == 0.0) {
+                    continue;
+                }
+                let agg = (y / self.aggregate) * self.coarse_w + x / self.aggregate;
+                let target = &mut out[agg * cd * cd..][..cd * cd];
+                for d in 0..fd {
+                    let pd = &self.vals[(node * fd + d) * cd..][..cd];
+                    for e in 0..fd {
+                        let v = block[d * fd + e];
+                        if v == 0.0 {
+                            continue;
+                        }
+                        let pe = &self.vals[(node * fd + e) * cd..][..cd];
+                        for i in 0..cd {
+                            for j in 0..cd {
+                                target[i * cd + j] += pd[i] * v * pe[j];
+                            }
+                        }
                     }
                 }
             }
         }
-        ac
+        out
+    }
+}
+
+impl GridOperator<f64> {
+    /// Add the block-diagonal `blocks` (`node · dofs² + di · dofs + dj`) to the centre tap.
+    pub fn add_blocks(&mut self, blocks: &[f64]) {
+        let (d, centre) = (self.dofs, self.centre_tap());
+        for y in 0..self.nodes_h {
+            for x in 0..self.nodes_w {
+                let block = &blocks[(y * self.nodes_w + x) * d * d..][..d * d];
+                for i in 0..d {
+                    for j in 0..d {
+                        if block[i * d + j] != 0.0 {
+                            self.add(centre, i, j, x, y, block[i * d + j]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Coarse unknowns whose prolongator column is zero (a dependent near-null vector) have
+    /// an empty row: give them the identity so the level stays definite.
+    pub fn pin_empty_unknowns(&mut self) {
+        let centre = self.centre_tap();
+        for i in 0..self.dofs {
+            for y in 0..self.nodes_h {
+                for x in 0..self.nodes_w {
+                    let k = self.plane_start(centre, i, i) + self.padded(x, y);
+                    if self.coeffs[k] <= 0.0 {
+                        self.coeffs[k] = 1.0;
+                    }
+                }
+            }
+        }
     }
 }

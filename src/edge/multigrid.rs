@@ -128,6 +128,49 @@ impl Level {
     }
 }
 
+/// What a hierarchy keeps of an operator A independent of a diagonal added to it: the
+/// transfers and the Galerkin products of A on every level. Why: the Zhuo–Sim and
+/// variance-ratio systems are L + λD with the same matting Laplacian L and different edge
+/// masks D, and the Galerkin products are most of a hierarchy's setup.
+pub struct OperatorLevels {
+    fine: GridOperator<f64>,
+    /// `transfers[l]`: level l → l + 1.
+    transfers: Vec<Transfer>,
+    /// The Galerkin operators of levels 1, 2, … (unknowns of empty columns not yet pinned).
+    coarse: Vec<GridOperator<f64>>,
+}
+
+impl OperatorLevels {
+    /// Levels of a pixel-level operator, built to represent the `near_null` vectors (e.g. the
+    /// constant and the guide, unpadded pixel vectors) on every level.
+    pub fn new(fine: GridOperator<f64>, near_null: Vec<Vec<f64>>) -> Self {
+        let mut transfers = Vec::new();
+        let mut coarse: Vec<GridOperator<f64>> = Vec::new();
+        let mut near_null = near_null;
+        loop {
+            let l = coarse.last().unwrap_or(&fine);
+            if l.unknowns() <= COARSEST_UNKNOWNS || (l.nodes_w == 1 && l.nodes_h == 1) {
+                break;
+            }
+            let (transfer, coarse_null) = tentative(l, &near_null, aggregate_side(transfers.len()));
+            let ac = transfer.galerkin(l);
+            transfers.push(transfer);
+            coarse.push(ac);
+            near_null = coarse_null;
+        }
+        OperatorLevels {
+            fine,
+            transfers,
+            coarse,
+        }
+    }
+
+    /// The finest operator (without any mass).
+    pub fn fine(&self) -> &GridOperator<f64> {
+        &self.fine
+    }
+}
+
 /// The multigrid hierarchy of one operator.
 pub struct Hierarchy {
     /// The finest operator in double precision: the CG operator, so the reported residual
@@ -153,26 +196,33 @@ impl Hierarchy {
 
     /// Hierarchy of a pixel-level grid operator (one dof per node).
     pub fn from_grid(fine: GridOperator<f64>, near_null: Vec<Vec<f64>>) -> Self {
-        let mut levels = Vec::new();
-        let mut transfers = Vec::new();
-        let mut near_null = near_null;
-        let mut coarse: Option<GridOperator<f64>> = None;
-        loop {
-            let l = coarse.as_ref().unwrap_or(&fine);
-            if l.unknowns() <= COARSEST_UNKNOWNS || (l.nodes_w == 1 && l.nodes_h == 1) {
-                break;
-            }
-            let aggregate = aggregate_side(levels.len());
-            let (transfer, coarse_null) = tentative(l, &near_null, aggregate);
-            let ac = transfer.galerkin(l);
-            levels.push(Level::new(l));
-            transfers.push(transfer);
-            near_null = coarse_null;
-            coarse = Some(ac);
+        Self::with_mass(&OperatorLevels::new(fine, near_null), &[])
+    }
+
+    /// Hierarchy of A + diag(`mass`) (one value per pixel; empty: none), A the operator of
+    /// `ops`: the diagonal is restricted level by level (Pᵀ D P is block-diagonal), so the
+    /// Galerkin products of A are shared by every mass.
+    pub fn with_mass(ops: &OperatorLevels, mass: &[f64]) -> Self {
+        let mut fine = ops.fine.clone();
+        let mut blocks = if mass.is_empty() {
+            vec![0.0; fine.unknowns()]
+        } else {
+            mass.to_vec()
+        };
+        fine.add_blocks(&blocks);
+        let mut levels = vec![Level::new(&fine)];
+        let mut last: Option<GridOperator<f64>> = None;
+        for (transfer, coarse) in ops.transfers.iter().zip(&ops.coarse) {
+            blocks = transfer.restrict_blocks(&blocks);
+            let mut op = coarse.clone();
+            op.add_blocks(&blocks);
+            op.pin_empty_unknowns();
+            levels.push(Level::new(&op));
+            last = Some(op);
         }
-        let last = coarse.as_ref().unwrap_or(&fine);
+        let last = last.as_ref().unwrap_or(&fine);
         let coarsest = cholesky(last.to_dense(), last.unknowns());
-        levels.push(Level::new(last));
+        let transfers = ops.transfers.clone();
         Hierarchy {
             fine,
             levels,

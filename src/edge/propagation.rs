@@ -15,7 +15,7 @@
 
 use super::grid::GridOperator;
 pub use super::multigrid::SolveStats;
-use super::multigrid::{pcg, Hierarchy, Stencil};
+use super::multigrid::{pcg, Hierarchy, OperatorLevels, Stencil};
 use crate::plane::Plane;
 
 /// Estimates known only at some pixels: `values` is meaningful where `mask` is set.
@@ -191,15 +191,20 @@ fn matting_laplacian_grid_kernel(guide: &Plane, epsilon: f64) -> GridOperator<f6
 /// The matting Laplacian of one guide with its multigrid hierarchy, reusable for several
 /// sparse maps (Zhuo–Sim and variance ratio share the input image as guide).
 pub struct MattingSystem {
-    laplacian: GridOperator<f64>,
-    guide: Vec<f64>,
+    /// L with its transfers and Galerkin products, shared by every edge mask D.
+    levels: OperatorLevels,
 }
 
 impl MattingSystem {
     pub fn new(guide: &Plane, epsilon: f64) -> Self {
+        let laplacian = matting_laplacian_grid(guide, epsilon);
+        // The coarse levels must represent what L leaves (almost) free: a + b·guide.
+        let near_null = vec![
+            vec![1.0; guide.len()],
+            guide.data.iter().map(|&v| v as f64).collect(),
+        ];
         MattingSystem {
-            laplacian: matting_laplacian_grid(guide, epsilon),
-            guide: guide.data.iter().map(|&v| v as f64).collect(),
+            levels: OperatorLevels::new(laplacian, near_null),
         }
     }
 
@@ -211,7 +216,7 @@ impl MattingSystem {
         settings: &PropagationSettings,
         fallback: f32,
     ) -> (Plane, SolveStats) {
-        let (w, h) = (self.laplacian.nodes_w, self.laplacian.nodes_h);
+        let (w, h) = (self.levels.fine().nodes_w, self.levels.fine().nodes_h);
         assert_eq!((sparse.values.width, sparse.values.height), (w, h));
         let trivial = SolveStats {
             iterations: 0,
@@ -226,19 +231,16 @@ impl MattingSystem {
         if w < 3 || h < 3 {
             return (Plane::filled(w, h, mean as f32), trivial);
         }
-        let mut a = self.laplacian.clone();
-        let centre = a.centre_tap();
+        let mut mass = vec![0.0; w * h];
         let mut b = vec![0.0; w * h];
         for (p, &known) in sparse.mask.iter().enumerate() {
             if known {
-                a.add(centre, 0, 0, p % w, p / w, settings.lambda);
+                mass[p] = settings.lambda;
                 b[p] = settings.lambda * sparse.values.data[p] as f64;
             }
         }
-        // The coarse levels must represent what L leaves (almost) free: a + b·guide.
-        let near_null = vec![vec![1.0; w * h], self.guide.clone()];
         let setup_start = std::time::Instant::now();
-        let hierarchy = Hierarchy::from_grid(a, near_null);
+        let hierarchy = Hierarchy::with_mass(&self.levels, &mass);
         let setup = setup_start.elapsed();
         let solve_start = std::time::Instant::now();
         // Constants are (almost) free under L: the mean is a start close to the answer far
