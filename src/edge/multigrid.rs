@@ -4,22 +4,27 @@
 //! Why multigrid: the matting system (L + λD) is nearly singular (λ = 1e-3; constants and
 //! locally affine functions of the guide cost almost nothing under L), so Jacobi-PCG needs
 //! thousands of iterations. The preconditioner is one symmetric W-cycle of aggregation
-//! multigrid: 3×3 node aggregates, a tentative prolongator that carries the near-null
-//! vectors [1, guide] (orthonormalised per aggregate, as in smoothed aggregation — so the
-//! coarse levels represent "a + b·I" exactly, the modes plain constant aggregation misses),
-//! Galerkin coarse operators A_c = Pᵀ A P, symmetric Gauss–Seidel smoothing and a dense
-//! Cholesky solve on the coarsest level. It is symmetric positive definite, so CG stays
-//! exact up to its residual tolerance.
+//! multigrid: 3×3 pixel aggregates, then 2×2 node aggregates, a tentative prolongator that
+//! carries the near-null vectors [1, guide] (orthonormalised per aggregate, as in smoothed
+//! aggregation — so the coarse levels represent "a + b·I" exactly, the modes plain constant
+//! aggregation misses), Galerkin coarse operators A_c = Pᵀ A P, symmetric Gauss–Seidel
+//! smoothing, an over-correcting coarse step and a dense Cholesky solve on the coarsest
+//! level. It is symmetric, and CG restarts with the plain (definite) cycle should the
+//! over-correction ever break it down, so CG stays exact up to its residual tolerance.
 //!
-//! Cost: every level is a padded block stencil ([`super::grid`]); the preconditioner runs in
-//! f32 (CG's own vectors, dot products and operator stay f64, so the reported residual is
-//! the true one, and CG uses the flexible β to absorb the preconditioner's rounding). Per
-//! CG iteration the finest level costs about three operator passes: the pre-sweep from zero
-//! with its residual (one pass), the post-sweep, and CG's f64 product. Measured on this
-//! 2-core machine while it ran another job (median of 6 runs, old and new interleaved, on a
-//! 360×360 photograph; wall / CPU seconds) against the CSR/f64 version this replaced:
-//! Zhuo–Sim 2.46 / 1.89 → 1.37 / 1.22, variance ratio 2.43 / 2.12 → 1.45 / 1.27,
-//! structure-guided 2.87 / 2.46 → 1.54 / 1.34, all three 8.30 / 6.97 → 4.30 / 3.56.
+//! Cost: every level is a padded block stencil ([`super::grid`]) whose row passes run with
+//! AVX2 where the CPU has it ([`crate::simd`]); the preconditioner runs in f32 (CG's own
+//! vectors, dot products and operator stay f64, so the reported residual is the true one,
+//! and CG uses the flexible β to absorb the preconditioner's rounding). Per CG iteration the
+//! finest level costs about three operator passes: the pre-sweep from zero with its residual
+//! (one pass), the post-sweep, and CG's f64 product. Systems that differ only by their
+//! diagonal share the transfers and Galerkin products ([`OperatorLevels`]).
+//!
+//! Measured with valgrind (instructions, which do not depend on the machine's load) for all
+//! three edge maps of one 239×239 synthetic image, including everything around the solves:
+//! 6.78 G before this module's second round of work (2×2 coarse aggregates, Galerkin and
+//! transfer tables, AVX2 dispatch, shared levels; with the row-wise TV-L1 and matting
+//! Laplacian) and 2.52 G after.
 
 use super::grid::{GridOperator, Transfer};
 pub use super::sparse::Csr;
