@@ -216,23 +216,40 @@ pub fn structure_guided(image: &Plane, cfg: &EdgeConfig) -> Plane {
 }
 
 /// All three maps, `[Zhuo–Sim, variance ratio, structure-guided]`, sharing the gradients,
-/// the edges, the Zhuo–Sim sparse estimates and the input's matting Laplacian; the
-/// structure branch runs beside the other two.
+/// the edges, the Zhuo–Sim sparse estimates and the input's matting Laplacian levels; the
+/// structure guide is built beside the input's system, and its solve starts from the
+/// Zhuo–Sim map (the same estimates along a similar guide: 22 → 17 CG iterations on the
+/// coffee crop, within 0.015 px of a tight solve).
 pub fn all_bases(image: &Plane, cfg: &EdgeConfig) -> [Plane; 3] {
     let analysis = EdgeAnalysis::new(image, cfg);
     let zs_sparse = analysis.zhuo_sim_sparse(image, cfg);
-    let ((zs, vr), structure) = rayon::join(
+    let settings = cfg.propagation();
+    let fallback = cfg.no_edge_sigma();
+    let (system, structure_system) = rayon::join(
+        || MattingSystem::new(image, cfg.matting_epsilon),
         || {
-            let system = MattingSystem::new(image, cfg.matting_epsilon);
-            let vr_sparse = analysis.variance_sparse(image, cfg);
-            rayon::join(
-                || propagate(&system, &zs_sparse, cfg),
-                || propagate(&system, &vr_sparse, cfg),
-            )
+            let structure = tvl1::structure_component(image, cfg.tv_lambda, cfg.tv_iterations);
+            MattingSystem::new(&structure, cfg.matting_epsilon)
         },
-        || structure_from_sparse(image, &zs_sparse, cfg),
     );
-    [zs, vr, structure]
+    let (zs_sigma, _) = system.propagate(&zs_sparse, &settings, fallback);
+    let (vr_sigma, st_sigma) = rayon::join(
+        || {
+            let vr_sparse = analysis.variance_sparse(image, cfg);
+            system.propagate(&vr_sparse, &settings, fallback).0
+        },
+        // The same estimates along the structure guide: the Zhuo–Sim map is a close start.
+        || {
+            structure_system
+                .propagate_from(&zs_sparse, &settings, fallback, Some(&zs_sigma))
+                .0
+        },
+    );
+    [
+        sigma_map_to_radius(&zs_sigma),
+        sigma_map_to_radius(&vr_sigma),
+        sigma_map_to_radius(&st_sigma),
+    ]
 }
 
 #[cfg(test)]
@@ -284,7 +301,16 @@ mod tests {
         let [zs, vr, st] = all_bases(&img, &cfg);
         assert_eq!(zs, zhuo_sim(&img, &cfg));
         assert_eq!(vr, variance_ratio(&img, &cfg));
-        assert_eq!(st, structure_guided(&img, &cfg));
+        // The shared path starts the structure solve from the Zhuo–Sim map: the same system
+        // solved to the same tolerance from another start.
+        let alone = structure_guided(&img, &cfg);
+        let worst = st
+            .data
+            .iter()
+            .zip(&alone.data)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        assert!(worst < 0.02, "structure maps differ by {worst} px");
     }
 
     #[test]

@@ -216,6 +216,18 @@ impl MattingSystem {
         settings: &PropagationSettings,
         fallback: f32,
     ) -> (Plane, SolveStats) {
+        self.propagate_from(sparse, settings, fallback, None)
+    }
+
+    /// [`Self::propagate`] with CG started from `start` (a map of a similar system, e.g. the
+    /// same estimates propagated along another guide) instead of the mean of the estimates.
+    pub fn propagate_from(
+        &self,
+        sparse: &SparseMap,
+        settings: &PropagationSettings,
+        fallback: f32,
+        start: Option<&Plane>,
+    ) -> (Plane, SolveStats) {
         let (w, h) = (self.levels.fine().nodes_w, self.levels.fine().nodes_h);
         assert_eq!((sparse.values.width, sparse.values.height), (w, h));
         let trivial = SolveStats {
@@ -245,7 +257,10 @@ impl MattingSystem {
         let solve_start = std::time::Instant::now();
         // Constants are (almost) free under L: the mean is a start close to the answer far
         // from the edges.
-        let mut x = vec![mean; w * h];
+        let mut x: Vec<f64> = match start {
+            Some(s) => s.data.iter().map(|&v| v as f64).collect(),
+            None => vec![mean; w * h],
+        };
         let stats = pcg(
             &hierarchy,
             &b,
