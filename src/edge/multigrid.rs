@@ -295,7 +295,7 @@ impl Hierarchy {
         if level + 1 == self.levels.len() {
             let v = &mut mine.dense;
             l.op.unpad(b, v);
-            cholesky_solve(&self.coarsest, v.len(), v);
+            crate::simd::dispatch(|| cholesky_solve(&self.coarsest, v.len(), v));
             l.op.pad_into(v, x);
             return;
         }

@@ -82,6 +82,7 @@ pub(crate) fn cholesky(mut m: Vec<f64>, n: usize) -> Vec<f64> {
     m
 }
 
+#[inline(always)]
 pub(crate) fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
     for i in 0..n {
         let mut s = b[i];
@@ -90,11 +91,13 @@ pub(crate) fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
         }
         b[i] = s / l[i * n + i];
     }
+    // Lᵀ x = y by columns of Lᵀ, i.e. rows of L: contiguous reads (the column walk of the
+    // textbook form strides by n), and an axpy that vectorises.
     for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= l[k * n + i] * b[k];
+        let xi = b[i] / l[i * n + i];
+        b[i] = xi;
+        for (bk, &lik) in b[..i].iter_mut().zip(&l[i * n..i * n + i]) {
+            *bk -= lik * xi;
         }
-        b[i] = s / l[i * n + i];
     }
 }
