@@ -24,7 +24,7 @@
 //! three edge maps of one 239×239 synthetic image, including everything around the solves:
 //! 6.78 G before this module's second round of work (2×2 coarse aggregates, Galerkin and
 //! transfer tables, AVX2 dispatch, shared levels; with the row-wise TV-L1 and matting
-//! Laplacian) and 2.52 G after.
+//! Laplacian, and the structure solve started from the Zhuo–Sim map) and 2.37 G after.
 
 use super::grid::{GridOperator, Transfer};
 pub use super::sparse::Csr;
