@@ -500,6 +500,16 @@ impl Transfer {
         (0..self.fine_w).map(|x| x / self.aggregate).collect()
     }
 
+    /// (fine, coarse) dofs per node: the constants `FD`, `CD` where given (non-zero), so the
+    /// loops over them unroll.
+    #[inline(always)]
+    fn dof_counts<const FD: usize, const CD: usize>(&self) -> (usize, usize) {
+        (
+            if FD > 0 { FD } else { self.fine_dofs },
+            if CD > 0 { CD } else { self.coarse_dofs },
+        )
+    }
+
     /// bc = Pᵀ r.
     pub fn restrict<T: Real>(
         &self,
@@ -529,8 +539,7 @@ impl Transfer {
     ) {
         bc.iter_mut().for_each(|v| *v = T::default());
         let (fp, cp) = (fine.plane(), coarse.plane());
-        let fd = if FD > 0 { FD } else { self.fine_dofs };
-        let cd = if CD > 0 { CD } else { self.coarse_dofs };
+        let (fd, cd) = self.dof_counts::<FD, CD>();
         let (fw, cw) = (self.fine_w, coarse.nodes_w);
         let cols = self.coarse_columns();
         for y in 0..self.fine_h {
@@ -574,8 +583,7 @@ impl Transfer {
         x: &mut [T],
     ) {
         let (fp, cp) = (fine.plane(), coarse.plane());
-        let fd = if FD > 0 { FD } else { self.fine_dofs };
-        let cd = if CD > 0 { CD } else { self.coarse_dofs };
+        let (fd, cd) = self.dof_counts::<FD, CD>();
         let (fw, cw) = (self.fine_w, coarse.nodes_w);
         let cols = self.coarse_columns();
         for y in 0..self.fine_h {
@@ -611,8 +619,7 @@ impl Transfer {
         a: &GridOperator<f64>,
     ) -> GridOperator<f64> {
         assert!(a.radius <= self.aggregate);
-        let fd = if FD > 0 { FD } else { self.fine_dofs };
-        let cd = if CD > 0 { CD } else { self.coarse_dofs };
+        let (fd, cd) = self.dof_counts::<FD, CD>();
         let (fw, fh) = (self.fine_w, self.fine_h);
         let mut ac = GridOperator::<f64>::new(self.coarse_w, self.coarse_h, cd, 1);
         // Every coupling (dx, dy, di, dj) with where its coefficient sits relative to p;
