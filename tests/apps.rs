@@ -1,5 +1,6 @@
 //! `dme deblur` and `dme detect` run as a user runs them, including bad inputs.
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -8,9 +9,18 @@ use dme::apps::SpatialBlur;
 use dme::imageio::{load_image, write_color_png, write_map};
 use dme::Plane;
 
-fn dme(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
+/// `dme CMD INPUT --map MAP -o OUT EXTRA…`.
+fn run_with_map(cmd: &str, input: &Path, map: &Path, out: &Path, extra: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_dme"))
-        .args(args.iter().map(|a| a.as_ref()))
+        .arg(cmd)
+        .arg(input)
+        .args([
+            OsStr::new("--map"),
+            map.as_os_str(),
+            OsStr::new("-o"),
+            out.as_os_str(),
+        ])
+        .args(extra)
         .output()
         .expect("run dme")
 }
@@ -78,14 +88,13 @@ fn assert_failed_without_output(o: &Output, out: &Path, needles: &[&str]) {
 fn deblur_with_the_true_map_raises_psnr() {
     let f = Fixture::new(48, 40, 2.0);
     let out = f.path("sharp.png");
-    let o = dme(&[
-        &"deblur",
+    let o = run_with_map(
+        "deblur",
         &f.path("blurry.png"),
-        &"--map",
         &f.path("map.exr"),
-        &"-o",
         &out,
-    ]);
+        &[],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let img = load_image(&out).unwrap();
     assert_eq!((img.width(), img.height(), img.channels.len()), (48, 40, 3));
@@ -100,7 +109,7 @@ fn deblur_keeps_16_bit_depth_and_grey() {
     let grey = f.path("grey16.png");
     write_color_png(&grey, &f.blurry[..1], 16).unwrap();
     let out = f.path("out16.png");
-    let o = dme(&[&"deblur", &grey, &"--map", &f.path("map.exr"), &"-o", &out]);
+    let o = run_with_map("deblur", &grey, &f.path("map.exr"), &out, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let img = load_image(&out).unwrap();
     assert_eq!((img.bit_depth, img.channels.len()), (16, 1));
@@ -111,64 +120,41 @@ fn deblur_bad_inputs_fail_clearly_and_write_nothing() {
     let f = Fixture::new(16, 12, 1.5);
     let out = f.path("out.png");
     // Missing photograph.
-    let o = dme(&[
-        &"deblur",
-        &f.path("nope.png"),
-        &"--map",
-        &f.path("map.exr"),
-        &"-o",
-        &out,
-    ]);
+    let o = run_with_map("deblur", &f.path("nope.png"), &f.path("map.exr"), &out, &[]);
     assert_failed_without_output(&o, &out, &["nope.png", "no such file"]);
     // Missing map.
-    let o = dme(&[
-        &"deblur",
+    let o = run_with_map(
+        "deblur",
         &f.path("blurry.png"),
-        &"--map",
         &f.path("none.exr"),
-        &"-o",
         &out,
-    ]);
+        &[],
+    );
     assert_failed_without_output(&o, &out, &["none.exr", "no such file"]);
     // Map of the wrong size.
     let small = f.path("small.exr");
     write_map(&small, &Plane::filled(15, 12, 1.0)).unwrap();
-    let o = dme(&[
-        &"deblur",
-        &f.path("blurry.png"),
-        &"--map",
-        &small,
-        &"-o",
-        &out,
-    ]);
+    let o = run_with_map("deblur", &f.path("blurry.png"), &small, &out, &[]);
     assert_failed_without_output(&o, &out, &["small.exr", "15×12", "16×12"]);
     // Unknown map extension.
     let txt = f.path("map.txt");
     std::fs::write(&txt, "1 2 3").unwrap();
-    let o = dme(&[
-        &"deblur",
-        &f.path("blurry.png"),
-        &"--map",
-        &txt,
-        &"-o",
-        &out,
-    ]);
+    let o = run_with_map("deblur", &f.path("blurry.png"), &txt, &out, &[]);
     assert_failed_without_output(&o, &out, &["map.txt", "extension"]);
     // Unknown output extension.
     let jpg = f.path("out.jpg");
-    let o = dme(&[
-        &"deblur",
+    let o = run_with_map(
+        "deblur",
         &f.path("blurry.png"),
-        &"--map",
         &f.path("map.exr"),
-        &"-o",
         &jpg,
-    ]);
+        &[],
+    );
     assert_failed_without_output(&o, &jpg, &["out.jpg", ".png"]);
     // Not an image.
     let fake = f.path("fake.png");
     std::fs::write(&fake, "not a png").unwrap();
-    let o = dme(&[&"deblur", &fake, &"--map", &f.path("map.exr"), &"-o", &out]);
+    let o = run_with_map("deblur", &fake, &f.path("map.exr"), &out, &[]);
     assert_failed_without_output(&o, &out, &["fake.png"]);
 }
 
@@ -180,14 +166,7 @@ fn detect_thresholds_the_map_between_its_extremes() {
     let map_path = f.path("halves.npy");
     write_map(&map_path, &map).unwrap();
     let out = f.path("mask.png");
-    let o = dme(&[
-        &"detect",
-        &f.path("blurry.png"),
-        &"--map",
-        &map_path,
-        &"-o",
-        &out,
-    ]);
+    let o = run_with_map("detect", &f.path("blurry.png"), &map_path, &out, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let mask = load_image(&out).unwrap();
     assert_eq!(mask.bit_depth, 8);
@@ -203,46 +182,28 @@ fn detect_thresholds_the_map_between_its_extremes() {
 fn detect_bad_inputs_fail_clearly_and_write_nothing() {
     let f = Fixture::new(16, 12, 1.5);
     let out = f.path("mask.png");
-    let o = dme(&[
-        &"detect",
+    let o = run_with_map(
+        "detect",
         &f.path("blurry.png"),
-        &"--map",
         &f.path("map.exr"),
-        &"-o",
         &out,
-        &"--beta",
-        &"1.5",
-    ]);
+        &["--beta", "1.5"],
+    );
     assert_failed_without_output(&o, &out, &["--beta", "[0, 1]"]);
-    let o = dme(&[
-        &"detect",
-        &f.path("gone.png"),
-        &"--map",
-        &f.path("map.exr"),
-        &"-o",
-        &out,
-    ]);
+    let o = run_with_map("detect", &f.path("gone.png"), &f.path("map.exr"), &out, &[]);
     assert_failed_without_output(&o, &out, &["gone.png", "no such file"]);
     let small = f.path("small.npy");
     write_map(&small, &Plane::filled(16, 11, 1.0)).unwrap();
-    let o = dme(&[
-        &"detect",
-        &f.path("blurry.png"),
-        &"--map",
-        &small,
-        &"-o",
-        &out,
-    ]);
+    let o = run_with_map("detect", &f.path("blurry.png"), &small, &out, &[]);
     assert_failed_without_output(&o, &out, &["small.npy", "16×11"]);
     let tif = f.path("mask.tif");
-    let o = dme(&[
-        &"detect",
+    let o = run_with_map(
+        "detect",
         &f.path("blurry.png"),
-        &"--map",
         &f.path("map.exr"),
-        &"-o",
         &tif,
-    ]);
+        &[],
+    );
     assert_failed_without_output(&o, &tif, &["mask.tif", ".png"]);
 }
 
