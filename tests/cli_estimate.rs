@@ -11,12 +11,7 @@ fn estimates_every_output_format_and_a_preview() {
     textured_rgb(64, 48).save(&input).unwrap();
     for ext in ["exr", "png", "npy"] {
         let out = dir.path().join(format!("map.{ext}"));
-        let o = run(&[
-            "estimate",
-            input.to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-        ]);
+        let o = estimate(&input, &out, &[]);
         assert!(o.status.success(), "{ext}: {}", stderr(&o));
         let map = dme::imageio::read_map(&out).unwrap();
         assert_eq!((map.width, map.height), (64, 48));
@@ -29,17 +24,17 @@ fn estimates_every_output_format_and_a_preview() {
     }
     let preview = dir.path().join("preview.png");
     let out = dir.path().join("m.exr");
-    let o = run(&[
-        "estimate",
-        input.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-        "--preview",
-        preview.to_str().unwrap(),
-        "--timings",
-        "--method",
-        "ml1",
-    ]);
+    let o = estimate(
+        &input,
+        &out,
+        &[
+            "--preview",
+            preview.to_str().unwrap(),
+            "--timings",
+            "--method",
+            "ml1",
+        ],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("likelihood curves"),
@@ -71,7 +66,7 @@ fn reads_grey_rgba_16_bit_jpeg_and_tiff() {
         let p = dir.path().join(name);
         img.save(&p).unwrap();
         let out = dir.path().join(format!("{name}.exr"));
-        let o = run(&["estimate", p.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+        let o = estimate(&p, &out, &[]);
         assert!(o.status.success(), "{name}: {}", stderr(&o));
         assert!(out.is_file(), "{name}");
     }
@@ -87,16 +82,8 @@ fn grey_and_rgb_versions_of_an_image_give_the_same_map() {
     grey.save(&gp).unwrap();
     rgb.save(&cp).unwrap();
     let (go, co) = (dir.path().join("g.npy"), dir.path().join("c.npy"));
-    assert!(
-        run(&["estimate", gp.to_str().unwrap(), "-o", go.to_str().unwrap()])
-            .status
-            .success()
-    );
-    assert!(
-        run(&["estimate", cp.to_str().unwrap(), "-o", co.to_str().unwrap()])
-            .status
-            .success()
-    );
+    assert!(estimate(&gp, &go, &[]).status.success());
+    assert!(estimate(&cp, &co, &[]).status.success());
     let (a, b) = (
         dme::imageio::read_map(&go).unwrap(),
         dme::imageio::read_map(&co).unwrap(),
@@ -240,12 +227,7 @@ fn flat_image_gives_a_nan_free_map() {
         .save(&flat)
         .unwrap();
     let out = dir.path().join("flat.npy");
-    let o = run(&[
-        "estimate",
-        flat.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-    ]);
+    let o = estimate(&flat, &out, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let map = dme::imageio::read_map(&out).unwrap();
     assert!(map.data.iter().all(|v| v.is_finite()));
@@ -306,14 +288,7 @@ fn shipped_models_run_through_the_cli() {
     textured_rgb(48, 40).save(&input).unwrap();
     for method in ["rtf", "full"] {
         let out = dir.path().join(format!("{method}.npy"));
-        let o = run(&[
-            "estimate",
-            input.to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-            "--method",
-            method,
-        ]);
+        let o = estimate(&input, &out, &["--method", method]);
         assert!(o.status.success(), "{method}: {}", stderr(&o));
         let map = dme::imageio::read_map(&out).unwrap();
         assert!(
@@ -325,28 +300,12 @@ fn shipped_models_run_through_the_cli() {
     }
     // The default method is the shipped full method: same map as --method full.
     let out = dir.path().join("default.npy");
-    assert!(run(&[
-        "estimate",
-        input.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap()
-    ])
-    .status
-    .success());
+    assert!(estimate(&input, &out, &[]).status.success());
     let a = dme::imageio::read_map(&out).unwrap();
     let b = dme::imageio::read_map(&dir.path().join("full.npy")).unwrap();
     assert_eq!(a, b);
     // --model with a method that takes none is refused.
-    let o = run(&[
-        "estimate",
-        input.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-        "--method",
-        "ml",
-        "--model",
-        "x.rtf",
-    ]);
+    let o = estimate(&input, &out, &["--method", "ml", "--model", "x.rtf"]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("x.rtf"), "{}", stderr(&o));
 }

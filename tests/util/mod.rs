@@ -12,6 +12,18 @@ pub fn run(args: &[&str]) -> Output {
     dme().args(args).output().expect("run dme")
 }
 
+/// `dme estimate INPUT -o OUT EXTRA…`.
+pub fn estimate(input: &Path, out: &Path, extra: &[&str]) -> Output {
+    dme()
+        .arg("estimate")
+        .arg(input)
+        .arg("-o")
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("run dme")
+}
+
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
