@@ -14,16 +14,11 @@ per-pixel disk blur of the map (IRLS + CG). The output is a PNG with the input's
 dme deblur photo.png --map map.exr -o sharp.png --timings"
 )]
 pub struct Args {
-    /// Input photograph: PNG, JPEG or TIFF; 8/16-bit; grey, RGB or RGBA.
-    input: PathBuf,
-    /// Defocus map of the photograph (.exr, .png radius × 1000, .npy); default: estimate it.
-    #[arg(long)]
-    map: Option<PathBuf>,
+    #[command(flatten)]
+    source: MapSource,
     /// Output image (.png).
     #[arg(short, long)]
     output: PathBuf,
-    #[command(flatten)]
-    estimator: Estimator,
     /// Weight λ of the gradient prior.
     #[arg(long, default_value_t = 2e-3)]
     lambda: f32,
@@ -44,9 +39,15 @@ pub struct Args {
     timings: bool,
 }
 
-/// How to get a map when none is given (shared with `dme detect`).
+/// The photograph, and where its map comes from: `--map`, or an estimate (shared with
+/// `dme detect`).
 #[derive(clap::Args)]
-pub struct Estimator {
+pub struct MapSource {
+    /// Input photograph: PNG, JPEG or TIFF; 8/16-bit; grey, RGB or RGBA.
+    pub input: PathBuf,
+    /// Defocus map of the photograph (.exr, .png radius × 1000, .npy); default: estimate it.
+    #[arg(long)]
+    map: Option<PathBuf>,
     /// Method that estimates the map when --map is not given: full, rtf, ml, ml1, zhuo-sim,
     /// variance-ratio, structure [default: as `dme estimate`].
     #[arg(short, long)]
@@ -67,24 +68,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..DeblurConfig::default()
     };
     let mut timings = Timings::default();
-    let image = timings.time("load", || dme::imageio::load_image(&args.input))?;
-    let map = obtain_map(
-        &args.input,
-        &image,
-        args.map.as_deref(),
-        &args.estimator,
-        &mut timings,
-    )?;
+    let input = &args.source.input;
+    let image = timings.time("load", || dme::imageio::load_image(input))?;
+    let map = args.source.obtain_map(&image, &mut timings)?;
     let (sharp, stats) = timings
         .time("deblur", || dme::apps::deblur_image(&image, &map, &cfg))
-        .with_context(|| format!("{}", args.input.display()))?;
+        .with_context(|| format!("{}", input.display()))?;
     timings.time("write", || {
         dme::imageio::write_color_png(&args.output, &sharp.channels, sharp.bit_depth)
     })?;
     if args.timings {
         eprintln!(
             "{}:\n{}CG iterations per IRLS pass: {:?}",
-            args.input.display(),
+            input.display(),
             timings.report(),
             stats.cg_iterations
         );
@@ -106,34 +102,32 @@ pub(super) fn require_png(path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The map from `--map` (checked against the image size) or estimated with the chosen method.
-pub(super) fn obtain_map(
-    input: &Path,
-    image: &dme::imageio::ColorImage,
-    map_path: Option<&Path>,
-    estimator: &Estimator,
-    timings: &mut Timings,
-) -> anyhow::Result<Plane> {
-    if let Some(path) = map_path {
-        let map = timings.time("load map", || dme::imageio::read_map(path))?;
-        if map.width != image.width() || map.height != image.height() {
-            bail!(
-                "{}: the map is {}×{} but the image {} is {}×{}",
-                path.display(),
-                map.width,
-                map.height,
-                input.display(),
-                image.width(),
-                image.height()
-            );
+impl MapSource {
+    /// The map from `--map` (checked against the image size) or estimated with the chosen method.
+    pub(super) fn obtain_map(
+        &self,
+        image: &dme::imageio::ColorImage,
+        timings: &mut Timings,
+    ) -> anyhow::Result<Plane> {
+        let input = &self.input;
+        if let Some(path) = &self.map {
+            let map = timings.time("load map", || dme::imageio::read_map(path))?;
+            if map.width != image.width() || map.height != image.height() {
+                bail!(
+                    "{}: the map is {}×{} but the image {} is {}×{}",
+                    path.display(),
+                    map.width,
+                    map.height,
+                    input.display(),
+                    image.width(),
+                    image.height()
+                );
+            }
+            return Ok(map);
         }
-        return Ok(map);
-    }
-    let method = estimator
-        .method
-        .unwrap_or_else(super::estimate::default_method);
-    let model = if method.needs_model() {
-        let model = match &estimator.model {
+        let method = self.method.unwrap_or_else(super::estimate::default_method);
+        let model = if method.needs_model() {
+            let model = match &self.model {
             Some(p) => dme::rtf::Model::load(p)?,
             None => dme::rtf::Model::embedded(method == Method::Full).with_context(
                 || {
@@ -143,18 +137,19 @@ pub(super) fn obtain_map(
                 },
             )?,
         };
-        Some(model)
-    } else {
-        None
-    };
-    let luminance = image.luminance();
-    let map = dme::estimate(
-        &luminance,
-        method,
-        &EstimateOptions::default(),
-        model.as_ref(),
-        timings,
-    )
-    .with_context(|| format!("{}", input.display()))?;
-    Ok(map)
+            Some(model)
+        } else {
+            None
+        };
+        let luminance = image.luminance();
+        let map = dme::estimate(
+            &luminance,
+            method,
+            &EstimateOptions::default(),
+            model.as_ref(),
+            timings,
+        )
+        .with_context(|| format!("{}", input.display()))?;
+        Ok(map)
+    }
 }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::bail;
 use dme::Timings;
 
-use super::deblur::{obtain_map, require_png, Estimator};
+use super::deblur::{require_png, MapSource};
 
 #[derive(clap::Args)]
 #[command(
@@ -14,19 +14,14 @@ elsewhere, τ = (1 − β)·d_min + β·d_max of the map.\n\nExamples:\n  dme de
 dme detect photo.png --map map.exr -o mask.png --beta 0.3"
 )]
 pub struct Args {
-    /// Input photograph: PNG, JPEG or TIFF; 8/16-bit; grey, RGB or RGBA.
-    input: PathBuf,
-    /// Defocus map of the photograph (.exr, .png radius × 1000, .npy); default: estimate it.
-    #[arg(long)]
-    map: Option<PathBuf>,
+    #[command(flatten)]
+    source: MapSource,
     /// Output mask (8-bit grey .png, 255 = blurred).
     #[arg(short, long)]
     output: PathBuf,
     /// Threshold position β in [0, 1] between the map's minimum and maximum.
     #[arg(long, default_value_t = dme::apps::detect::DEFAULT_BETA)]
     beta: f32,
-    #[command(flatten)]
-    estimator: Estimator,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -35,14 +30,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("--beta {} is outside [0, 1]", args.beta);
     }
     let mut timings = Timings::default();
-    let image = dme::imageio::load_image(&args.input)?;
-    let map = obtain_map(
-        &args.input,
-        &image,
-        args.map.as_deref(),
-        &args.estimator,
-        &mut timings,
-    )?;
+    let image = dme::imageio::load_image(&args.source.input)?;
+    let map = args.source.obtain_map(&image, &mut timings)?;
     let mask = dme::apps::detection_mask(&map, args.beta);
     dme::apps::detect::write_mask(&args.output, &mask)?;
     Ok(())
