@@ -5,9 +5,9 @@
 //! two interleaved runs each): zhuo_sim 1.47/1.35 s → 0.74/0.74 s, variance_ratio
 //! 1.57/1.52 → 0.84/0.96, structure_guided 1.79/1.56 → 0.90/1.03, all_bases 3.98/4.27 →
 //! 2.48/2.37 (CSR/f64 multigrid → padded block stencils with an f32 preconditioner). Session
-//! 3, idle phase of the shared machine: zhuo_sim 0.32 s, variance_ratio 0.37 s,
-//! structure_guided 0.38 s (2×2 coarse aggregates, AVX2 dispatch, row-wise kernels; the
-//! README's speed section lists them).
+//! 3 (2×2 coarse aggregates, AVX2 dispatch, row-wise kernels, shared Galerkin levels; a
+//! medium-load phase of the shared machine): zhuo_sim 0.30 s, variance_ratio 0.30 s,
+//! structure_guided 0.28 s, all_bases 0.50 s.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use dme::edge::{self, filters, EdgeConfig};
