@@ -271,7 +271,16 @@ mod tests {
     fn outputs_are_finite_and_in_range_on_constant_random_and_tiny_images() {
         let cfg = EdgeConfig::default();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        for &(w, h) in &[(1, 1), (2, 5), (3, 3), (17, 9), (40, 33)] {
+        // Thin strips coarsen to one-node-wide levels (3×3, then 2×2 aggregates).
+        for &(w, h) in &[
+            (1, 1),
+            (2, 5),
+            (3, 3),
+            (17, 9),
+            (40, 33),
+            (700, 4),
+            (3, 900),
+        ] {
             let constant = Plane::filled(w, h, 0.6);
             let random = Plane::from_fn(w, h, |_, _| rng.random::<f32>());
             for (name, img) in [("constant", &constant), ("random", &random)] {
