@@ -490,14 +490,16 @@ pub struct Transfer {
     pub vals32: Vec<f32>,
     /// Nodes per aggregate side (2 or 3).
     pub aggregate: usize,
+    /// `columns[x]` = x / aggregate, tabulated once: an integer division per node costs more
+    /// than the arithmetic around it, in passes that run every cycle.
+    pub columns: Vec<usize>,
 }
 
 /// Vectors of a level: `fine` (padded, radius `fine_r`) ↔ coarse (padded, radius 1).
 impl Transfer {
-    /// The aggregate column of every fine column (a table: an integer division per node
-    /// costs more than the arithmetic around it).
-    fn coarse_columns(&self) -> Vec<usize> {
-        (0..self.fine_w).map(|x| x / self.aggregate).collect()
+    /// The aggregate column of every fine column.
+    fn coarse_columns(&self) -> &[usize] {
+        &self.columns
     }
 
     /// (fine, coarse) dofs per node: the constants `FD`, `CD` where given (non-zero), so the

@@ -112,6 +112,7 @@ fn tentative(
         vals32: p_vals.iter().map(|&v| v as f32).collect(),
         vals: p_vals,
         aggregate,
+        columns: (0..w).map(|x| x / aggregate).collect(),
     };
     (transfer, coarse_null)
 }

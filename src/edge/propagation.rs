@@ -65,7 +65,8 @@ pub struct PropagationSettings {
 }
 
 /// Levin et al.'s matting Laplacian of `guide` (values in [0, 1]) over all 3×3 windows that fit
-/// inside the image, as a radius-2 stencil:
+/// inside the image, as a radius-2 stencil, assembled window by window — the plain form, kept
+/// as the reference of [`matting_laplacian_grid`], which the solver uses:
 /// L_ij = Σ_{k: i,j ∈ w_k} δ_ij − (1 + (I_i − μ_k)(I_j − μ_k) / (σ_k² + ε/9)) / 9.
 pub fn matting_laplacian(guide: &Plane, epsilon: f64) -> Stencil {
     let (w, h) = (guide.width, guide.height);
