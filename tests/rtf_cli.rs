@@ -69,6 +69,38 @@ fn train_writes_a_loadable_model_and_caches_features() {
     assert_eq!(model.config.train.seed, 3);
     assert_eq!(model.config.train.depth, 1);
     assert!(dir.path().join(".dme-cache").read_dir().unwrap().count() >= 4);
+
+    // One more stage on top of it (a real run would use a fresh dataset).
+    let two = dir.path().join("two.rtf");
+    let o = dme()
+        .args(["train", "--depth", "1", "--on-top-of"])
+        .arg(&out)
+        .arg("--dataset")
+        .arg(dir.path())
+        .arg("-o")
+        .arg(&two)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("stage 1 (given)"), "{err}");
+    let stacked = dme::rtf::Model::load(&two).unwrap();
+    assert_eq!(stacked.stages.len(), 2);
+    assert_eq!(stacked.stages[0], model.stages[0]);
+    assert_eq!(stacked.config.stages, 2);
+    // The configuration comes from the model: a preset beside it is refused.
+    let o = dme()
+        .args(["train", "--preset", "paper", "--on-top-of"])
+        .arg(&out)
+        .arg("--dataset")
+        .arg(dir.path())
+        .arg("-o")
+        .arg(dir.path().join("never.rtf"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--preset"));
+    assert!(!dir.path().join("never.rtf").exists());
 }
 
 #[test]

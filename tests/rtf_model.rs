@@ -179,6 +179,57 @@ fn same_seed_gives_identical_model_with_one_or_two_threads() {
 }
 
 #[test]
+fn a_stage_stacked_on_a_model_keeps_it_and_learns_from_its_predictions() {
+    let mut cfg = tiny_config();
+    cfg.train.depth = 2;
+    let (base, _) = train_tiny(&cfg);
+    // A fresh dataset: other noise, other radii.
+    let radii = [0.6f32, 1.1, 1.9, 2.6, 3.4, 4.2, 4.9, 5.6];
+    let fresh: Vec<TrainSample> = radii
+        .iter()
+        .enumerate()
+        .map(|(i, &r)| sample(300 + i, r, 20))
+        .collect();
+    let val = vec![sample(400, 2.2, 20), sample(401, 5.0, 20)];
+    let on_top = RtfConfig {
+        stages: 2,
+        ..cfg.clone()
+    };
+    let (model, report) =
+        rtf::train_on_top(&base, &on_top, &fresh, &val, &mut |_| {}).expect("stacking succeeds");
+    assert_eq!(model.stages.len(), 2);
+    assert_eq!(
+        model.stages[0], base.stages[0],
+        "the given stage is kept as it is"
+    );
+    assert!(
+        report.stages[0].history.is_empty(),
+        "the given stage is not retrained"
+    );
+    // The given stage's loss on the fresh set is the new stage's starting point; the new stage
+    // sees that prediction, so it fits the fresh set at least as well.
+    let before = report.stages[0].train_loss;
+    let after = report.stages[1].train_loss;
+    assert!(
+        after <= before * 1.05,
+        "stage 2 {after} vs stage 1 {before}"
+    );
+    for (i, &r) in [1.0f32, 2.7, 4.9].iter().enumerate() {
+        let (map, _) = model.predict_base(&sample(600 + i, r, 24).base);
+        let mae = map.data.iter().map(|v| (v - r).abs()).sum::<f32>() / map.len() as f32;
+        assert!(mae <= 0.3, "r = {r}: MAE {mae}");
+    }
+
+    // Stacking needs the model's own configuration and more stages than it has.
+    let mut other = on_top.clone();
+    other.connectivity = 5;
+    let err = rtf::train_on_top(&base, &other, &fresh, &val, &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("configuration"), "{err}");
+    let err = rtf::train_on_top(&base, &cfg, &fresh, &val, &mut |_| {}).unwrap_err();
+    assert!(err.to_string().contains("--stages 2"), "{err}");
+}
+
+#[test]
 fn embedded_rtf_model_decodes_and_predicts_a_valid_map() {
     let model = Model::embedded(false).expect("the RTF_K model ships in the binary");
     let k = model.config.likelihood.k;

@@ -13,7 +13,8 @@ use rayon::prelude::*;
 #[command(
     after_long_help = "Examples:\n  dme train --dataset synth/ -o model.rtf\n  \
 dme train --dataset synth/ -o paper.rtf --preset paper\n  \
-dme train --dataset synth/ -o d4.rtf --stages 1 --depth 4      (Tables 3-4 ablations)"
+dme train --dataset synth/ -o d4.rtf --stages 1 --depth 4      (Tables 3-4 ablations)\n  \
+dme train --dataset synth2/ -o two.rtf --on-top-of one.rtf      (one more stage, fresh images)"
 )]
 pub struct Args {
     /// Dataset folder with manifest.json (from `dme synth`).
@@ -56,10 +57,27 @@ pub struct Args {
     /// Do not cache features on disk (DIR/.dme-cache).
     #[arg(long)]
     no_cache: bool,
+    /// Keep this model's stages and train new ones on top (one more unless --stages says how
+    /// many in all), with its configuration. The dataset must be new to the model: its
+    /// predictions here feed the new stage without cross-fitting.
+    #[arg(long, value_name = "MODEL", conflicts_with_all = ["preset", "config", "basis", "connectivity"])]
+    on_top_of: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let base = args
+        .on_top_of
+        .as_ref()
+        .map(|p| rtf::Model::load(p))
+        .transpose()?;
     let mut cfg = match &args.config {
+        _ if base.is_some() => {
+            let base = base.as_ref().expect("checked");
+            rtf::RtfConfig {
+                stages: base.stages.len() + 1,
+                ..base.config.clone()
+            }
+        }
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?;
             serde_json::from_str::<rtf::RtfConfig>(&text)
@@ -169,15 +187,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bar.set_message(format!("{who} depth {}/{}", ev.round, ev.rounds));
     };
     let t0 = Instant::now();
-    let (model, report) = rtf::train(&cfg, train, val, &mut progress)?;
+    let (model, report) = match &base {
+        Some(base) => rtf::train_on_top(base, &cfg, train, val, &mut progress)?,
+        None => rtf::train(&cfg, train, val, &mut progress)?,
+    };
     bar.finish_and_clear();
     model
         .save(&args.output)
         .with_context(|| "saving the model")?;
+    let given = base.as_ref().map_or(0, |b| b.stages.len());
     for (i, s) in report.stages.iter().enumerate() {
         eprintln!(
-            "stage {}: depth {} kept, train MSE {:.4}{}",
+            "stage {}{}: depth {} kept, train MSE {:.4}{}",
             i + 1,
+            if i < given { " (given)" } else { "" },
             s.depth_used,
             s.train_loss,
             s.val_loss

@@ -22,7 +22,7 @@ use std::path::Path;
 pub use config::{BasisKind, ChannelConfig, Preset, RtfConfig, TrainConfig};
 pub use data::{BaseInputs, StageInputs};
 pub use solve::SolveStats;
-pub use train::{train, TrainEvent, TrainReport, TrainSample};
+pub use train::{train, train_on_top, TrainEvent, TrainReport, TrainSample};
 pub use tree::{Node, SplitTest, Tree};
 
 use crate::error::{DmeError, Result};

@@ -71,6 +71,53 @@ pub fn train(
     val: &[TrainSample],
     progress: &mut dyn FnMut(&TrainEvent),
 ) -> Result<(Model, TrainReport)> {
+    train_stages(cfg, &[], train, val, progress)
+}
+
+/// Stack new stages on a trained model, up to `cfg.stages`, with `cfg` the model's own
+/// configuration (only its `stages` and training settings may differ).
+///
+/// The given stages are not retrained: their predictions on `train` feed the first new stage
+/// directly, with no cross-fitting. That is honest only if `train` holds none of the images
+/// they were trained on — a fresh dataset (`dme synth` with another seed) — and it costs one
+/// stage's training instead of a whole stack's.
+pub fn train_on_top(
+    base: &Model,
+    cfg: &RtfConfig,
+    train: &[TrainSample],
+    val: &[TrainSample],
+    progress: &mut dyn FnMut(&TrainEvent),
+) -> Result<(Model, TrainReport)> {
+    let same = RtfConfig {
+        stages: base.config.stages,
+        train: base.config.train.clone(),
+        ..cfg.clone()
+    };
+    if same != base.config {
+        return Err(DmeError::Config(
+            "stacking on a model needs the model's own configuration (feature, basis, \
+             connectivity); only the stage count and training settings may change"
+                .into(),
+        ));
+    }
+    if cfg.stages <= base.stages.len() {
+        return Err(DmeError::Config(format!(
+            "the model already has {} stage(s): ask for more (--stages {})",
+            base.stages.len(),
+            base.stages.len() + 1
+        )));
+    }
+    train_stages(cfg, &base.stages, train, val, progress)
+}
+
+/// Train stages `given.len()..cfg.stages` on top of the `given` ones.
+fn train_stages(
+    cfg: &RtfConfig,
+    given: &[Stage],
+    train: &[TrainSample],
+    val: &[TrainSample],
+    progress: &mut dyn FnMut(&TrainEvent),
+) -> Result<(Model, TrainReport)> {
     cfg.validate()?;
     if train.is_empty() {
         return Err(DmeError::Config("training needs at least one image".into()));
@@ -109,6 +156,26 @@ pub fn train(
                 )
             })
             .collect();
+        if let Some(stage) = given.get(m) {
+            // A given stage: its predictions are out-of-sample on this dataset (see
+            // `train_on_top`), so they feed the next stage as they are.
+            let predict_all = |set: &[(StageInputs, Vec<f32>)]| -> Vec<Option<Plane>> {
+                set.par_iter()
+                    .map(|(inp, _)| Some(stage.predict(cfg, m, inp).0))
+                    .collect()
+            };
+            prev_train = predict_all(&tr);
+            prev_val = predict_all(&va);
+            let rep = StageReport {
+                history: Vec::new(),
+                depth_used: stage.trees.iter().map(|t| t.depth()).max().unwrap_or(0),
+                train_loss: mean_squared_error(&prev_train, &tr),
+                val_loss: (!va.is_empty()).then(|| mean_squared_error(&prev_val, &va)),
+            };
+            stages.push(stage.clone());
+            report.stages.push(rep);
+            continue;
+        }
         let (stage, rep) = train_stage(cfg, m, None, tr.clone(), va.clone(), progress);
         if m + 1 < cfg.stages {
             if folds >= 2 && train.len() >= 2 * folds {
@@ -164,6 +231,22 @@ pub fn train(
         },
         report,
     ))
+}
+
+/// Pixel-weighted MSE of predictions against the ground truths of `set`.
+fn mean_squared_error(predictions: &[Option<Plane>], set: &[(StageInputs, Vec<f32>)]) -> f64 {
+    let (mut sum, mut count) = (0.0f64, 0usize);
+    for (p, (_, gt)) in predictions.iter().zip(set) {
+        let p = p.as_ref().expect("a prediction per image");
+        sum += p
+            .data
+            .iter()
+            .zip(gt)
+            .map(|(&a, &b)| (a as f64 - b as f64).powi(2))
+            .sum::<f64>();
+        count += gt.len();
+    }
+    sum / count.max(1) as f64
 }
 
 fn check_sample(cfg: &RtfConfig, s: &TrainSample) -> Result<()> {
