@@ -183,53 +183,100 @@ fn basis_pair(maps: &[Plane], k: usize, p: usize, q: usize) -> f32 {
 
 /// Assemble A and l of one image from the leaf parameters (`params[t]`: leaves × param_dim).
 pub fn assemble(layout: &FactorLayout, inputs: &FactorInputs, params: &[Vec<f32>]) -> System {
+    let maps: Vec<&[f32]> = inputs.basis_maps.iter().map(|m| &m.data[..]).collect();
+    // The basis-map count as a constant: the per-pixel basis loops unroll.
+    match maps.len() {
+        0 => assemble_with::<0>(layout, inputs, params, &maps),
+        1 => assemble_with::<1>(layout, inputs, params, &maps),
+        2 => assemble_with::<2>(layout, inputs, params, &maps),
+        3 => assemble_with::<3>(layout, inputs, params, &maps),
+        4 => assemble_with::<4>(layout, inputs, params, &maps),
+        5 => assemble_with::<5>(layout, inputs, params, &maps),
+        6 => assemble_with::<6>(layout, inputs, params, &maps),
+        m => panic!("{m} basis maps (at most 6 are supported)"),
+    }
+}
+
+/// [`assemble`] with `M` basis maps. Row by row, with every contribution added to an element
+/// in the same order as a plain loop over anchors p would (so the result is bit-for-bit the
+/// same): all offsets point backwards in memory, so p's own part comes before the part it
+/// receives as the partner q of a later anchor.
+fn assemble_with<const M: usize>(
+    layout: &FactorLayout,
+    inputs: &FactorInputs,
+    params: &[Vec<f32>],
+    maps: &[&[f32]],
+) -> System {
     let (w, h) = (inputs.width, inputs.height);
     let n = w * h;
-    let maps = inputs.basis_maps;
+    let maps: &[&[f32]; M] = maps.try_into().expect("M basis maps");
+    assert_eq!(layout.basis_maps, M);
     let mut diag = vec![0.0f32; n];
     let mut rhs = vec![0.0f32; n];
     // unary
     {
-        let pd = layout.param_dim(0);
-        let bd = layout.basis_dim(0);
+        // Basis and parameter counts as constants: no bounds checks on leaf entries.
+        let bd = 1 + M;
+        let pd = bd + 1;
         let pr = &params[0];
-        for p in 0..n {
-            let leaf = &pr[inputs.leaves[0][p] as usize * pd..][..pd];
-            diag[p] += leaf[bd];
+        for (p, (&leaf_index, (d, r))) in inputs.leaves[0]
+            .iter()
+            .zip(diag.iter_mut().zip(rhs.iter_mut()))
+            .enumerate()
+        {
+            let leaf = &pr[leaf_index as usize * pd..][..pd];
+            *d += leaf[bd];
             let mut s = leaf[0];
-            for (j, map) in maps.iter().enumerate() {
-                s += leaf[1 + j] * map.data[p];
+            for j in 0..M {
+                s += leaf[1 + j] * maps[j][p];
             }
-            rhs[p] += s;
+            *r += s;
         }
     }
     let mut coupling = Vec::with_capacity(layout.types() - 1);
+    let (mut diag_q, mut rhs_q) = (vec![0.0f32; w], vec![0.0f32; w]);
     for t in 1..layout.types() {
         let (dx, dy) = layout.offsets[t];
-        let pd = layout.param_dim(t);
-        let bd = layout.basis_dim(t);
+        debug_assert!(dy < 0 || (dy == 0 && dx < 0), "offsets point backwards");
+        let bd = 1 + 2 * M;
+        let pd = 2 * bd + 3;
         let pr = &params[t];
         let lv = &inputs.leaves[t];
-        let m = maps.len();
         let mut c = vec![0.0f32; n];
         let (x0, x1, y0, y1) = anchor_range(dx, dy, w, h);
         let shift = dy as isize * w as isize + dx as isize;
+        let len = x1 - x0;
         for y in y0..y1 {
-            for x in x0..x1 {
-                let p = y * w + x;
-                let q = (p as isize + shift) as usize;
-                let leaf = &pr[lv[p] as usize * pd..][..pd];
-                diag[p] += leaf[2 * bd];
-                c[p] = leaf[2 * bd + 1];
-                diag[q] += leaf[2 * bd + 2];
+            let p0 = y * w + x0;
+            let q0 = (p0 as isize + shift) as usize;
+            let (dq, rq) = (&mut diag_q[..len], &mut rhs_q[..len]);
+            let rows = lv[p0..p0 + len]
+                .iter()
+                .zip(&mut c[p0..p0 + len])
+                .zip(diag[p0..p0 + len].iter_mut().zip(&mut rhs[p0..p0 + len]))
+                .zip(dq.iter_mut().zip(rq.iter_mut()));
+            for (i, (((&leaf_index, cp), (dp, rp)), (dqi, rqi))) in rows.enumerate() {
+                let (p, q) = (p0 + i, q0 + i);
+                let leaf = &pr[leaf_index as usize * pd..][..pd];
+                *dp += leaf[2 * bd];
+                *cp = leaf[2 * bd + 1];
+                *dqi = leaf[2 * bd + 2];
                 let (mut sp, mut sq) = (leaf[0], leaf[bd]);
-                for (j, map) in maps.iter().enumerate() {
-                    let (mp, mq) = (map.data[p], map.data[q]);
-                    sp += leaf[1 + j] * mp + leaf[1 + m + j] * mq;
-                    sq += leaf[bd + 1 + j] * mp + leaf[bd + 1 + m + j] * mq;
+                for j in 0..M {
+                    let (mp, mq) = (maps[j][p], maps[j][q]);
+                    sp += leaf[1 + j] * mp + leaf[1 + M + j] * mq;
+                    sq += leaf[bd + 1 + j] * mp + leaf[bd + 1 + M + j] * mq;
                 }
-                rhs[p] += sp;
-                rhs[q] += sq;
+                *rp += sp;
+                *rqi = sq;
+            }
+            // q = p + offset lies before p: for dy = 0 in this very row, at an anchor this
+            // loop has passed already — so adding the partners' parts now keeps the order.
+            for (d, &v) in diag[q0..q0 + len].iter_mut().zip(dq.iter()) {
+                *d += v;
+            }
+            for (r, &v) in rhs[q0..q0 + len].iter_mut().zip(rq.iter()) {
+                *r += v;
             }
         }
         coupling.push(c);

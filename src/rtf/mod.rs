@@ -48,11 +48,7 @@ impl Stage {
     ) -> (Plane, SolveStats) {
         let layout =
             factors::FactorLayout::new(cfg.connectivity, data::basis_map_count(cfg, stage));
-        let leaves: Vec<Vec<u32>> = self
-            .trees
-            .iter()
-            .map(|t| t.leaf_map(&inputs.channels))
-            .collect();
+        let leaves = tree::leaf_maps(&self.trees, &inputs.channels);
         let (w, h) = (inputs.channels[0].width, inputs.channels[0].height);
         let params: Vec<Vec<f32>> = self.trees.iter().map(|t| t.params.clone()).collect();
         let fi = factors::FactorInputs {

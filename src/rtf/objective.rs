@@ -23,7 +23,7 @@ pub struct ImageState {
 impl ImageState {
     pub fn new(inputs: StageInputs, ground_truth: Vec<f32>, trees: &[Tree]) -> ImageState {
         let (width, height) = (inputs.channels[0].width, inputs.channels[0].height);
-        let leaves = trees.iter().map(|t| t.leaf_map(&inputs.channels)).collect();
+        let leaves = super::tree::leaf_maps(trees, &inputs.channels);
         let n = width * height;
         ImageState {
             width,

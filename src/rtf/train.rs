@@ -451,10 +451,7 @@ fn train_stage(
         // Polish the validation optimum with the final iteration budget; keep it if it helps.
         let mut polished = chosen.0.clone();
         for st in tr.iter_mut().chain(va.iter_mut()) {
-            st.leaves = polished
-                .iter()
-                .map(|t| t.leaf_map(&st.inputs.channels))
-                .collect();
+            st.leaves = super::tree::leaf_maps(&polished, &st.inputs.channels);
         }
         optimise_leaves(
             cfg,

@@ -43,49 +43,66 @@ pub enum Node {
     },
 }
 
-/// A node flattened for fast evaluation at one image width.
+/// The input channels with their borders replicated `pad` pixels outwards: a split test with
+/// offsets up to `pad` reads them without clamping, and sees what the clamped read would.
+pub struct PaddedChannels {
+    pub width: usize,
+    pub height: usize,
+    pub pad: usize,
+    stride: usize,
+    data: Vec<Vec<f32>>,
+}
+
+impl PaddedChannels {
+    pub fn new(channels: &[Plane], pad: usize) -> PaddedChannels {
+        let (w, h) = (channels[0].width, channels[0].height);
+        let stride = w + 2 * pad;
+        let data = channels
+            .iter()
+            .map(|c| {
+                let mut v = Vec::with_capacity(stride * (h + 2 * pad));
+                for py in 0..h + 2 * pad {
+                    let row = &c.data[py.saturating_sub(pad).min(h - 1) * w..][..w];
+                    v.extend(std::iter::repeat_n(row[0], pad));
+                    v.extend_from_slice(row);
+                    v.extend(std::iter::repeat_n(row[w - 1], pad));
+                }
+                v
+            })
+            .collect();
+        PaddedChannels {
+            width: w,
+            height: h,
+            pad,
+            stride,
+            data,
+        }
+    }
+
+    /// Padding that covers every split offset of `trees`.
+    pub fn pad_for(trees: &[Tree]) -> usize {
+        trees.iter().map(Tree::max_offset).max().unwrap_or(0)
+    }
+}
+
+/// A node flattened for branch-free evaluation on padded channels. A leaf points to itself,
+/// so every pixel can take the same number of steps.
 #[derive(Clone, Copy, Default)]
 struct FlatNode {
-    /// Leaf index, or `u32::MAX` for a split.
-    leaf: u32,
     channel: u32,
     off1: isize,
+    /// The second offset of a difference test; `off1` for a single-value test.
     off2: isize,
-    o1: (i8, i8),
-    o2: (i8, i8),
     diff: bool,
     threshold: f32,
     /// [right, left]: indexed by `value < threshold`.
     children: [u32; 2],
 }
 
-/// Leaf of a border pixel: offsets clamped into the image.
-fn flat_leaf_clamped(
-    flat: &[FlatNode],
-    data: &[&[f32]],
-    w: usize,
-    h: usize,
-    x: usize,
-    y: usize,
-) -> u32 {
-    let at = |ch: &[f32], o: (i8, i8)| {
-        let xx = (x as isize + o.0 as isize).clamp(0, w as isize - 1) as usize;
-        let yy = (y as isize + o.1 as isize).clamp(0, h as isize - 1) as usize;
-        ch[yy * w + xx]
-    };
-    let mut i = 0usize;
-    loop {
-        let n = &flat[i];
-        if n.leaf != u32::MAX {
-            return n.leaf;
-        }
-        let ch = data[n.channel as usize];
-        let mut v = at(ch, n.o1);
-        if n.diff {
-            v -= at(ch, n.o2);
-        }
-        i = n.children[(v < n.threshold) as usize] as usize;
-    }
+/// The leaf maps of all `trees` (one per factor type), padding the channels once.
+pub fn leaf_maps(trees: &[Tree], channels: &[Plane]) -> Vec<Vec<u32>> {
+    let padded = PaddedChannels::new(channels, PaddedChannels::pad_for(trees));
+    trees.iter().map(|t| t.leaf_map_padded(&padded)).collect()
 }
 
 /// One factor type's tree and its leaf parameters (leaves × param_dim, row-major).
@@ -139,77 +156,84 @@ impl Tree {
         }
     }
 
-    /// Leaf index of every pixel. Hot at inference (13 trees × stages × pixels): nodes are
-    /// flattened with offsets linearised for this width, interior pixels skip the border
-    /// clamp, the child is picked without a branch, and rows run in parallel.
+    /// The largest |offset| component of any split test.
+    pub fn max_offset(&self) -> usize {
+        let reach = |o: (i8, i8)| o.0.unsigned_abs().max(o.1.unsigned_abs()) as usize;
+        self.nodes
+            .iter()
+            .map(|n| match n {
+                Node::Leaf(_) => 0,
+                Node::Split { test, .. } => reach(test.o1).max(test.o2.map_or(0, reach)),
+            })
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Leaf index of every pixel.
     pub fn leaf_map(&self, channels: &[Plane]) -> Vec<u32> {
+        self.leaf_map_padded(&PaddedChannels::new(channels, self.max_offset()))
+    }
+
+    /// Leaf index of every pixel, from channels padded by at least [`Tree::max_offset`].
+    /// Hot at inference (13 trees × stages × pixels): the nodes are flattened with offsets
+    /// linearised for the padded width, and each row takes `depth` level-synchronous passes
+    /// with no branch on the data (a leaf steps to itself), so the CPU overlaps the loads of
+    /// the row's independent traversals; rows run in parallel.
+    pub fn leaf_map_padded(&self, padded: &PaddedChannels) -> Vec<u32> {
         use rayon::prelude::*;
-        let (w, h) = (channels[0].width, channels[0].height);
+        assert!(
+            padded.pad >= self.max_offset(),
+            "channels padded too little"
+        );
+        let stride = padded.stride as isize;
+        let linear = |o: (i8, i8)| o.1 as isize * stride + o.0 as isize;
+        let mut leaf_of = vec![0u32; self.nodes.len()];
         let flat: Vec<FlatNode> = self
             .nodes
             .iter()
-            .map(|n| match n {
-                Node::Leaf(l) => FlatNode {
-                    leaf: *l,
-                    ..FlatNode::default()
-                },
+            .enumerate()
+            .map(|(i, n)| match n {
+                Node::Leaf(l) => {
+                    leaf_of[i] = *l;
+                    FlatNode {
+                        children: [i as u32; 2],
+                        ..FlatNode::default()
+                    }
+                }
                 Node::Split { test, left, right } => FlatNode {
-                    leaf: u32::MAX,
                     channel: test.channel as u32,
-                    off1: test.o1.1 as isize * w as isize + test.o1.0 as isize,
-                    off2: test
-                        .o2
-                        .map_or(0, |o| o.1 as isize * w as isize + o.0 as isize),
-                    o1: test.o1,
-                    o2: test.o2.unwrap_or((0, 0)),
+                    off1: linear(test.o1),
+                    off2: linear(test.o2.unwrap_or(test.o1)),
                     diff: test.o2.is_some(),
                     threshold: test.threshold,
                     children: [*right, *left],
                 },
             })
             .collect();
-        let data: Vec<&[f32]> = channels.iter().map(|c| c.data.as_slice()).collect();
+        let depth = self.depth();
+        let data: Vec<&[f32]> = padded.data.iter().map(|c| c.as_slice()).collect();
+        let (w, h, pad) = (padded.width, padded.height, padded.pad);
         let mut out = vec![0u32; w * h];
-        const M: usize = 10; // the largest split offset
         out.par_chunks_mut(w.max(1))
             .enumerate()
             .for_each(|(y, row)| {
-                if y >= M && y + M < h && w > 2 * M {
-                    // Level-synchronous over the row's interior: independent pixels per pass let
-                    // the CPU overlap the channel loads of many traversals.
-                    let (x0, x1) = (M, w - M);
-                    let mut cur = vec![0u32; x1 - x0];
-                    let base = (y * w) as isize;
-                    let mut active = true;
-                    while active {
-                        active = false;
-                        for (k, c) in cur.iter_mut().enumerate() {
-                            let n = &flat[*c as usize];
-                            if n.leaf != u32::MAX {
-                                continue;
-                            }
-                            active = true;
-                            let p = base + (x0 + k) as isize;
-                            let ch = data[n.channel as usize];
-                            let mut v = ch[(p + n.off1) as usize];
-                            if n.diff {
-                                v -= ch[(p + n.off2) as usize];
-                            }
-                            *c = n.children[(v < n.threshold) as usize];
-                        }
-                    }
-                    for (o, c) in row[x0..x1].iter_mut().zip(&cur) {
-                        *o = flat[*c as usize].leaf;
-                    }
-                    for x in (0..x0).chain(x1..w) {
-                        row[x] = flat_leaf_clamped(&flat, &data, w, h, x, y);
-                    }
-                } else {
-                    for (x, o) in row.iter_mut().enumerate() {
-                        *o = flat_leaf_clamped(&flat, &data, w, h, x, y);
+                let base = ((y + pad) * padded.stride + pad) as isize;
+                for _ in 0..depth {
+                    for (x, c) in row.iter_mut().enumerate() {
+                        let n = &flat[*c as usize];
+                        let p = base + x as isize;
+                        let ch = data[n.channel as usize];
+                        let a = ch[(p + n.off1) as usize];
+                        let b = ch[(p + n.off2) as usize];
+                        let v = if n.diff { a - b } else { a };
+                        *c = n.children[(v < n.threshold) as usize];
                     }
                 }
+                for c in row.iter_mut() {
+                    *c = leaf_of[*c as usize];
+                }
             });
+        debug_assert_eq!(h * w, out.len());
         out
     }
 
@@ -266,5 +290,41 @@ mod tests {
             threshold: 0.0,
         };
         assert_eq!(edge.value(&ch, 7, 0), 7.0);
+    }
+
+    #[test]
+    fn padded_branch_free_leaf_map_matches_the_clamped_walk() {
+        // An uneven tree of single and difference tests with offsets reaching past the border.
+        let (w, h) = (23, 17);
+        let chans: Vec<Plane> = (0..3)
+            .map(|c| Plane::from_fn(w, h, |x, y| ((x * 7 + y * 13 + c * 5) % 11) as f32))
+            .collect();
+        let mut t = Tree::new(vec![0.0]);
+        let mut state = 1u32;
+        let mut next = |m: u32| {
+            state = state.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+            (state >> 16) % m
+        };
+        for _ in 0..40 {
+            let leaf = next(t.leaves() as u32);
+            let o1 = (next(21) as i8 - 10, next(21) as i8 - 10);
+            let o2 = (next(2) == 0).then(|| (next(21) as i8 - 10, next(21) as i8 - 10));
+            let test = SplitTest {
+                channel: next(3) as u16,
+                o1,
+                o2,
+                threshold: next(11) as f32 - if o2.is_some() { 5.0 } else { 0.5 },
+            };
+            t.split_leaf(leaf, test);
+        }
+        assert!(t.depth() >= 5 && t.max_offset() <= 10);
+        let map = t.leaf_map(&chans);
+        for y in 0..h {
+            for x in 0..w {
+                assert_eq!(map[y * w + x], t.leaf_at(&chans, x, y), "({x}, {y})");
+            }
+        }
+        // Padding more than needed changes nothing.
+        assert_eq!(t.leaf_map_padded(&PaddedChannels::new(&chans, 30)), map);
     }
 }
