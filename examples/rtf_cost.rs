@@ -25,6 +25,15 @@ fn main() {
         }
     }
     times.sort_by(f64::total_cmp);
+    for (m, stage) in model.stages.iter().enumerate() {
+        let depth = stage.trees.iter().map(|t| t.depth()).max().unwrap_or(0);
+        let leaves: usize = stage.trees.iter().map(|t| t.leaves()).sum();
+        let nodes: usize = stage.trees.iter().map(|t| t.nodes.len()).sum();
+        println!(
+            "stage {}: depth {depth}, {leaves} leaves, {nodes} nodes",
+            m + 1
+        );
+    }
     println!(
         "{} stage(s): median {:.1} ms over {reps}",
         model.stages.len(),

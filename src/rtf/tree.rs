@@ -93,7 +93,9 @@ struct FlatNode {
     off1: isize,
     /// The second offset of a difference test; `off1` for a single-value test.
     off2: isize,
-    diff: bool,
+    /// All ones for a difference test, 0 for a single value: the second value is masked to
+    /// +0 without a branch (a − 0 = a exactly).
+    diff_mask: u32,
     threshold: f32,
     /// [right, left]: indexed by `value < threshold`.
     children: [u32; 2],
@@ -204,7 +206,7 @@ impl Tree {
                     channel: test.channel as u32,
                     off1: linear(test.o1),
                     off2: linear(test.o2.unwrap_or(test.o1)),
-                    diff: test.o2.is_some(),
+                    diff_mask: if test.o2.is_some() { u32::MAX } else { 0 },
                     threshold: test.threshold,
                     children: [*right, *left],
                 },
@@ -224,8 +226,8 @@ impl Tree {
                         let p = base + x as isize;
                         let ch = data[n.channel as usize];
                         let a = ch[(p + n.off1) as usize];
-                        let b = ch[(p + n.off2) as usize];
-                        let v = if n.diff { a - b } else { a };
+                        let b = f32::from_bits(ch[(p + n.off2) as usize].to_bits() & n.diff_mask);
+                        let v = a - b;
                         *c = n.children[(v < n.threshold) as usize];
                     }
                 }
