@@ -50,26 +50,23 @@ pub struct PaddedChannels {
     pub height: usize,
     pub pad: usize,
     stride: usize,
-    data: Vec<Vec<f32>>,
+    /// All channels, one padded plane after another (a node's offsets include its plane's).
+    data: Vec<f32>,
 }
 
 impl PaddedChannels {
     pub fn new(channels: &[Plane], pad: usize) -> PaddedChannels {
         let (w, h) = (channels[0].width, channels[0].height);
         let stride = w + 2 * pad;
-        let data = channels
-            .iter()
-            .map(|c| {
-                let mut v = Vec::with_capacity(stride * (h + 2 * pad));
-                for py in 0..h + 2 * pad {
-                    let row = &c.data[py.saturating_sub(pad).min(h - 1) * w..][..w];
-                    v.extend(std::iter::repeat_n(row[0], pad));
-                    v.extend_from_slice(row);
-                    v.extend(std::iter::repeat_n(row[w - 1], pad));
-                }
-                v
-            })
-            .collect();
+        let mut data = Vec::with_capacity(channels.len() * stride * (h + 2 * pad));
+        for c in channels {
+            for py in 0..h + 2 * pad {
+                let row = &c.data[py.saturating_sub(pad).min(h - 1) * w..][..w];
+                data.extend(std::iter::repeat_n(row[0], pad));
+                data.extend_from_slice(row);
+                data.extend(std::iter::repeat_n(row[w - 1], pad));
+            }
+        }
         PaddedChannels {
             width: w,
             height: h,
@@ -89,7 +86,7 @@ impl PaddedChannels {
 /// so every pixel can take the same number of steps.
 #[derive(Clone, Copy, Default)]
 struct FlatNode {
-    channel: u32,
+    /// Offset of the (first) value from the pixel, into the concatenated padded channels.
     off1: isize,
     /// The second offset of a difference test; `off1` for a single-value test.
     off2: isize,
@@ -188,7 +185,9 @@ impl Tree {
             "channels padded too little"
         );
         let stride = padded.stride as isize;
-        let linear = |o: (i8, i8)| o.1 as isize * stride + o.0 as isize;
+        let plane = (padded.stride * (padded.height + 2 * padded.pad)) as isize;
+        let linear =
+            |ch: u16, o: (i8, i8)| ch as isize * plane + o.1 as isize * stride + o.0 as isize;
         let mut leaf_of = vec![0u32; self.nodes.len()];
         let flat: Vec<FlatNode> = self
             .nodes
@@ -203,9 +202,8 @@ impl Tree {
                     }
                 }
                 Node::Split { test, left, right } => FlatNode {
-                    channel: test.channel as u32,
-                    off1: linear(test.o1),
-                    off2: linear(test.o2.unwrap_or(test.o1)),
+                    off1: linear(test.channel, test.o1),
+                    off2: linear(test.channel, test.o2.unwrap_or(test.o1)),
                     diff_mask: if test.o2.is_some() { u32::MAX } else { 0 },
                     threshold: test.threshold,
                     children: [*right, *left],
@@ -213,7 +211,15 @@ impl Tree {
             })
             .collect();
         let depth = self.depth();
-        let data: Vec<&[f32]> = padded.data.iter().map(|c| c.as_slice()).collect();
+        assert!(
+            self.nodes.iter().all(|n| match n {
+                Node::Leaf(_) => true,
+                Node::Split { test, .. } =>
+                    (test.channel as isize + 1) * plane <= padded.data.len() as isize,
+            }),
+            "a split test reads a channel the inputs do not have"
+        );
+        let data = &padded.data[..];
         let (w, h, pad) = (padded.width, padded.height, padded.pad);
         let mut out = vec![0u32; w * h];
         out.par_chunks_mut(w.max(1))
@@ -224,9 +230,8 @@ impl Tree {
                     for (x, c) in row.iter_mut().enumerate() {
                         let n = &flat[*c as usize];
                         let p = base + x as isize;
-                        let ch = data[n.channel as usize];
-                        let a = ch[(p + n.off1) as usize];
-                        let b = f32::from_bits(ch[(p + n.off2) as usize].to_bits() & n.diff_mask);
+                        let a = data[(p + n.off1) as usize];
+                        let b = f32::from_bits(data[(p + n.off2) as usize].to_bits() & n.diff_mask);
                         let v = a - b;
                         *c = n.children[(v < n.threshold) as usize];
                     }
