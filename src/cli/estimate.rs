@@ -92,8 +92,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// The default method: the full method (L2oris+RTF_K+Basis) with the shipped model, else
 /// RTF_K, else ML_2oris. The shipped full model measured lower MSE than RTF_K on the
-/// synthetic test split (0.273 vs 0.341) and the realistic RGB-D set (0.867 vs 0.907; README);
-/// `--method rtf` is about four times as fast (no edge maps).
+/// synthetic test split (0.230 vs 0.262) and the realistic RGB-D set (0.769 vs 0.904; README);
+/// `--method rtf` is about three times as fast (no edge maps).
 pub fn default_method() -> Method {
     if dme::rtf::Model::embedded(true).is_some() {
         Method::Full

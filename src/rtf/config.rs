@@ -187,9 +187,10 @@ impl Preset {
             train: TrainConfig::default(),
         };
         match self {
-            // What ships: one stage — a stage with k-fold cross-fitting costs (1 + k) times one
+            // One stage per run — a stage with k-fold cross-fitting costs (1 + k) times one
             // stage's training, and that time went to more training images — and the depth
-            // picked by validation, up to 9.
+            // picked by validation, up to 9. The shipped models stack a second such stage
+            // trained on a fresh dataset (`dme train --on-top-of`, fixtures/models/README.md).
             Preset::Default => RtfConfig { stages: 1, ..base },
             // The paper's model (§4.1: D_S = 3, D_T = 10, K = 5 radii, b = [1]); the training
             // budget (L-BFGS iterations, split candidates) is ours — the paper gives none — and
