@@ -23,7 +23,8 @@ pub struct Args {
     /// Output model file.
     #[arg(short, long)]
     output: PathBuf,
-    /// Configuration preset: default (what ships), paper (the paper's settings), tiny (tests).
+    /// Configuration preset: default (each stage of the shipped models; stack a second with
+    /// --on-top-of), paper (the paper's settings), tiny (tests).
     #[arg(long, default_value = "default")]
     preset: Preset,
     /// Full configuration as JSON (an `RtfConfig`; missing fields take the preset's defaults
