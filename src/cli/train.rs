@@ -71,20 +71,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .as_ref()
         .map(|p| rtf::Model::load(p))
         .transpose()?;
-    let mut cfg = match &args.config {
-        _ if base.is_some() => {
-            let base = base.as_ref().expect("checked");
-            rtf::RtfConfig {
-                stages: base.stages.len() + 1,
-                ..base.config.clone()
-            }
-        }
-        Some(p) => {
+    let mut cfg = match (&base, &args.config) {
+        (Some(base), _) => rtf::RtfConfig {
+            stages: base.stages.len() + 1,
+            ..base.config.clone()
+        },
+        (None, Some(p)) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?;
             serde_json::from_str::<rtf::RtfConfig>(&text)
                 .with_context(|| format!("{}: invalid RTF configuration", p.display()))?
         }
-        None => args.preset.config(),
+        (None, None) => args.preset.config(),
     };
     if let Some(b) = args.basis {
         cfg.basis = b;
