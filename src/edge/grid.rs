@@ -2,7 +2,7 @@
 //! works on: node (x, y) carries `dofs` unknowns and couples to the nodes within `radius`.
 //!
 //! Why this layout: coefficients and vectors are padded planes (structure of arrays, one
-//! plane per tap and dof pair, a zero halo of `radius` nodes), so an operator row pass is a
+//! plane per upper tap and dof pair, a zero halo of `radius` nodes), so an operator row pass is a
 //! few branch-free, vectorisable multiply-adds over contiguous rows, instead of a gathered
 //! dot product per unknown. Gauss–Seidel keeps its lexicographic order: per row, the
 //! couplings to other rows are gathered in one vectorised pass, and only the in-row ones
@@ -57,8 +57,11 @@ pub struct GridOperator<T> {
     /// Padded plane width and height (`nodes + 2·radius`).
     pub pw: usize,
     pub ph: usize,
-    /// `coeffs[((tap · dofs + di) · dofs + dj) · plane + padded(node)]`; zero in the halo and
-    /// wherever the neighbour lies outside the grid.
+    /// `coeffs[(((tap − centre) · dofs + di) · dofs + dj) · plane + padded(node)]` for the
+    /// upper taps only (tap ≥ centre): the operator is symmetric and every lower coupling is
+    /// read from its mirror ([`Self::coef_index`]), so storing it would only double what a
+    /// clone, a conversion or a pass touches. Zero in the halo and wherever the neighbour
+    /// lies outside the grid.
     pub coeffs: Vec<T>,
 }
 
@@ -73,7 +76,7 @@ impl<T: Real> GridOperator<T> {
             radius,
             pw,
             ph,
-            coeffs: vec![T::default(); taps * dofs * dofs * pw * ph],
+            coeffs: vec![T::default(); (taps - taps / 2) * dofs * dofs * pw * ph],
         }
     }
 
@@ -114,10 +117,18 @@ impl<T: Real> GridOperator<T> {
         ((t % side) as isize - r, (t / side) as isize - r)
     }
 
-    /// Start of the coefficient plane of (tap, di, dj).
+    /// Start of the coefficient plane of (tap, di, dj), an upper tap (t ≥ centre).
     #[inline]
     pub fn plane_start(&self, t: usize, di: usize, dj: usize) -> usize {
-        ((t * self.dofs + di) * self.dofs + dj) * self.plane()
+        debug_assert!(t >= self.centre_tap());
+        (((t - self.centre_tap()) * self.dofs + di) * self.dofs + dj) * self.plane()
+    }
+
+    /// Whether (t, di, dj) is a lower coupling, stored only as its mirror.
+    #[inline]
+    fn is_lower(&self, t: usize, di: usize, dj: usize) -> bool {
+        let centre = self.centre_tap();
+        t < centre || (t == centre && dj < di)
     }
 
     /// Where A(node·di, (node + offset_t)·dj) is read from, for the padded index p of
@@ -126,8 +137,7 @@ impl<T: Real> GridOperator<T> {
     /// streams half the coefficients (the mirrored reads hit rows still in cache).
     #[inline]
     pub fn coef_index(&self, t: usize, di: usize, dj: usize, p: usize) -> usize {
-        let centre = self.centre_tap();
-        if t < centre || (t == centre && dj < di) {
+        if self.is_lower(t, di, dj) {
             let (dx, dy) = self.offset(t);
             let q = (p as isize + dy * self.pw as isize + dx) as usize;
             self.plane_start(self.taps() - 1 - t, dj, di) + q
@@ -149,8 +159,14 @@ impl<T: Real> GridOperator<T> {
         self.coeffs[self.coef_index(t, di, dj, self.padded(x, y))]
     }
 
+    /// Add v to A(node·di, (node + offset_t)·dj). A lower coupling is not stored (its
+    /// mirror is): adding to it does nothing, so a symmetric operator may be built by
+    /// adding every entry.
     #[inline]
     pub fn add(&mut self, t: usize, di: usize, dj: usize, x: usize, y: usize, v: T) {
+        if self.is_lower(t, di, dj) {
+            return;
+        }
         let i = self.plane_start(t, di, dj) + self.padded(x, y);
         self.coeffs[i] += v;
     }
@@ -662,6 +678,10 @@ impl Transfer {
                         let qx = (x as isize + dx) as usize;
                         let cx = cols[x];
                         let ctap = crow + cols[qx] + 1 - cx;
+                        if ctap < 4 {
+                            // A lower coarse coupling: only its mirror is stored.
+                            continue;
+                        }
                         let pi = &vy[(x * fd + di) * cd..][..cd];
                         let qj = &vq[(qx * fd + dj) * cd..][..cd];
                         let out = &mut row_acc[(cx * 9 + ctap) * cd * cd..][..cd * cd];

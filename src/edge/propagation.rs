@@ -143,7 +143,6 @@ fn matting_laplacian_grid_kernel(guide: &Plane, epsilon: f64) -> GridOperator<f6
         }
     }
     let centre = g.centre_tap();
-    let plane = g.plane();
     for t in centre..g.taps() {
         let (dx, dy) = g.offset(t);
         let delta = if t == centre { 1.0 } else { 0.0 };
@@ -153,7 +152,7 @@ fn matting_laplacian_grid_kernel(guide: &Plane, epsilon: f64) -> GridOperator<f6
                 continue;
             }
             let qy = qy as usize;
-            let row_start = t * plane + g.padded(0, y);
+            let row_start = g.plane_start(t, 0, 0) + g.padded(0, y);
             let out = &mut g.coeffs[row_start..][..w];
             let here = &img[y * w..][..w];
             let there_row = &img[qy * w..][..w];
