@@ -9,6 +9,10 @@
 //! medium-load phase of the shared machine): zhuo_sim 0.30 s, variance_ratio 0.30 s,
 //! structure_guided 0.28 s, all_bases 0.50 s.
 
+// The binary's allocator (src/main.rs), so the figures are what `dme` runs.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use dme::edge::{self, filters, EdgeConfig};
 use dme::Plane;

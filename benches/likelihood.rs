@@ -1,5 +1,9 @@
 //! Likelihood stage on a 360×360 crop of the bundled photograph (the paper's realistic size).
 
+// The binary's allocator (src/main.rs), so the figures are what `dme` runs.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use dme::likelihood::{compute_feature, LikelihoodConfig, Orientations};
 use dme::Timings;

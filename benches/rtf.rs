@@ -1,6 +1,10 @@
 //! RTF inference on a 360×360 image (issue 3: ≤ 0.2 s), with a model of the shipped shape:
 //! 3 stages, 5×5 connectivity, full-depth (10) trees, feature basis.
 
+// The binary's allocator (src/main.rs), so the figures are what `dme` runs.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use dme::rtf::factors::{project_leaf, FactorLayout};
 use dme::rtf::{data, BaseInputs, Model, Preset, SplitTest, Stage, Tree};
