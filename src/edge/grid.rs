@@ -244,10 +244,14 @@ impl<T: Real> GridOperator<T> {
         list
     }
 
-    /// Σ over `couplings` (from [`Self::row_couplings`]) of A·x for the padded row that starts
-    /// at `row`, added to `acc` (length nodes_w). Accumulates in the vector type `A`.
+    /// acc = Σ over `couplings` (from [`Self::row_couplings`]) of A·x for the padded row
+    /// that starts at `row` (acc: length nodes_w), summed in the vector type `A`, coupling by
+    /// coupling in list order.
+    ///
+    /// Why blocks of nodes: a block's sums stay in registers across all couplings, so a
+    /// coupling costs two loads per node, not two loads plus a load and a store of the sum.
     #[inline(always)]
-    fn accumulate_row<A: Real, V: Real + Into<A>>(
+    fn row_sum<A: Real, V: Real + Into<A>>(
         &self,
         x: &[V],
         row: usize,
@@ -256,11 +260,32 @@ impl<T: Real> GridOperator<T> {
     ) where
         T: Into<A>,
     {
+        const BLOCK: usize = 32;
         let w = self.nodes_w;
+        let mut start = 0;
+        while start + BLOCK <= w {
+            let mut sum = [A::default(); BLOCK];
+            for &(coef, offset) in couplings {
+                let c: &[T; BLOCK] = self.coeffs[coef + row + start..][..BLOCK]
+                    .try_into()
+                    .expect("a block");
+                let v: &[V; BLOCK] = x[(row as isize + offset) as usize + start..][..BLOCK]
+                    .try_into()
+                    .expect("a block");
+                for k in 0..BLOCK {
+                    sum[k] += c[k].into() * v[k].into();
+                }
+            }
+            acc[start..start + BLOCK].copy_from_slice(&sum);
+            start += BLOCK;
+        }
+        let rest = w - start;
+        let tail = &mut acc[start..w];
+        tail.iter_mut().for_each(|a| *a = A::default());
         for &(coef, offset) in couplings {
-            let c = &self.coeffs[coef + row..][..w];
-            let v = &x[(row as isize + offset) as usize..][..w];
-            for ((a, &ci), &vi) in acc.iter_mut().zip(c).zip(v) {
+            let c = &self.coeffs[coef + row + start..][..rest];
+            let v = &x[(row as isize + offset) as usize + start..][..rest];
+            for ((a, &ci), &vi) in tail.iter_mut().zip(c).zip(v) {
                 *a += ci.into() * vi.into();
             }
         }
@@ -286,8 +311,7 @@ impl<T: Real> GridOperator<T> {
         for di in 0..self.dofs {
             let all = self.row_couplings(di, |_, _, _, _| true);
             for y in 0..self.nodes_h {
-                acc.iter_mut().for_each(|a| *a = A::default());
-                self.accumulate_row(x, self.padded(0, y), &all, &mut acc);
+                self.row_sum(x, self.padded(0, y), &all, &mut acc);
                 let start = di * plane + self.padded(0, y);
                 out[start..start + w].copy_from_slice(&acc);
             }
@@ -360,15 +384,24 @@ impl<T: Real> GridOperator<T> {
                 })
             })
             .collect();
+        let pixel_pair = self.pixel_pair(&in_row[0], if forward { -2 } else { 1 });
+        let block_planes = self.block_planes(&in_row, forward);
         for step in 0..h {
             let y = if forward { step } else { h - 1 - step };
             let row = self.padded(0, y);
             for di in 0..dofs {
                 let acc = &mut s[di * w..(di + 1) * w];
-                acc.iter_mut().for_each(|a| *a = T::default());
-                self.accumulate_row(x, row, &gathered[di], acc);
+                self.row_sum(x, row, &gathered[di], acc);
                 let b_row = &b[di * plane + row..][..w];
                 acc.iter_mut().zip(b_row).for_each(|(a, &bv)| *a = bv - *a);
+            }
+            if let Some(pair) = pixel_pair {
+                self.pixel_row_sweep(pair, &inv_diag[row..][..w], &s, x, row, forward);
+                continue;
+            }
+            if let Some(planes) = block_planes {
+                self.block_row_sweep(planes, inv_diag, &s, x, row, forward);
+                continue;
             }
             for k in 0..w {
                 let xi = if forward { k } else { w - 1 - k };
@@ -426,14 +459,24 @@ impl<T: Real> GridOperator<T> {
                 })
             })
             .collect();
+        let pixel_pair = self.pixel_pair(&lower[0], -2);
+        let block_planes = self.block_planes(&lower, true);
         for y in 0..h {
             let row = self.padded(0, y);
             for di in 0..dofs {
                 let acc = &mut s[di * w..(di + 1) * w];
-                acc.iter_mut().for_each(|a| *a = T::default());
-                self.accumulate_row(x, row, &above[di], acc);
+                self.row_sum(x, row, &above[di], acc);
                 let b_row = &b[di * plane + row..][..w];
                 acc.iter_mut().zip(b_row).for_each(|(a, &bv)| *a = bv - *a);
+            }
+            if let Some(pair) = pixel_pair {
+                self.pixel_row_sweep_from_zero(pair, inv_diag, diagonal[0], &s, x, r, row);
+                continue;
+            }
+            if let Some(planes) = block_planes {
+                let diagonal = (diagonal[0], diagonal[1]);
+                self.block_row_sweep_from_zero(planes, inv_diag, diagonal, &s, x, r, row);
+                continue;
             }
             for xi in 0..w {
                 let p = row + xi;
@@ -453,14 +496,226 @@ impl<T: Real> GridOperator<T> {
         for y in 0..h {
             let row = self.padded(0, y);
             for di in 0..dofs {
-                acc.iter_mut().for_each(|a| *a = T::default());
-                self.accumulate_row(x, row, &upper[di], &mut acc);
+                self.row_sum(x, row, &upper[di], &mut acc);
                 let r_row = &mut r[di * plane + row..][..w];
                 r_row
                     .iter_mut()
                     .zip(&acc)
                     .for_each(|(ri, &a)| *ri = *ri - a);
             }
+        }
+    }
+
+    /// The coefficient plane starts (a, b) of a pixel level's two sequential in-row
+    /// couplings, when `couplings` is exactly the pair at offsets (first, first + 1): the
+    /// left neighbours −2, −1 of a forward sweep, or the right ones +1, +2 of a backward
+    /// one. None on block levels and other radii: they take the general loop.
+    fn pixel_pair(&self, couplings: &[(usize, isize)], first: isize) -> Option<(usize, usize)> {
+        match couplings {
+            [(a, oa), (b, ob)] if self.dofs == 1 && *oa == first && *ob == first + 1 => {
+                Some((*a, *b))
+            }
+            _ => None,
+        }
+    }
+
+    /// The sequential part of a pixel-level Gauss–Seidel row (see [`Self::pixel_pair`]):
+    /// x_k = (s_k − a_k·x_far − b_k·x_near) / A_kk, in the general loop's order of
+    /// operations, with the two latest unknowns carried in registers. Why: the general loop
+    /// reloads them from memory just after storing them, a store-to-load round trip on the
+    /// sweep's critical path.
+    #[inline(always)]
+    fn pixel_row_sweep(
+        &self,
+        (a, b): (usize, usize),
+        inv: &[T],
+        s: &[T],
+        x: &mut [T],
+        row: usize,
+        forward: bool,
+    ) {
+        let w = self.nodes_w;
+        let (ca, cb) = (&self.coeffs[a + row..][..w], &self.coeffs[b + row..][..w]);
+        if forward {
+            let (mut far, mut near) = (x[row - 2], x[row - 1]);
+            let xr = &mut x[row..][..w];
+            for k in 0..w {
+                let v = if inv[k] == T::default() {
+                    xr[k]
+                } else {
+                    (s[k] - ca[k] * far - cb[k] * near) * inv[k]
+                };
+                xr[k] = v;
+                (far, near) = (near, v);
+            }
+        } else {
+            // Offsets +1 (a) then +2 (b).
+            let (mut near, mut far) = (x[row + w], x[row + w + 1]);
+            let xr = &mut x[row..][..w];
+            for k in (0..w).rev() {
+                let v = if inv[k] == T::default() {
+                    xr[k]
+                } else {
+                    (s[k] - ca[k] * near - cb[k] * far) * inv[k]
+                };
+                xr[k] = v;
+                (far, near) = (near, v);
+            }
+        }
+    }
+
+    /// [`Self::pixel_row_sweep`] for the forward sweep from zero: also r = t − A_kk x_k.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn pixel_row_sweep_from_zero(
+        &self,
+        (a, b): (usize, usize),
+        inv_diag: &[T],
+        diagonal: usize,
+        s: &[T],
+        x: &mut [T],
+        r: &mut [T],
+        row: usize,
+    ) {
+        let w = self.nodes_w;
+        let (ca, cb) = (&self.coeffs[a + row..][..w], &self.coeffs[b + row..][..w]);
+        let (inv, diag) = (&inv_diag[row..][..w], &self.coeffs[diagonal + row..][..w]);
+        let (mut far, mut near) = (x[row - 2], x[row - 1]);
+        let (xr, rr) = (&mut x[row..][..w], &mut r[row..][..w]);
+        for k in 0..w {
+            let t = s[k] - ca[k] * far - cb[k] * near;
+            let v = t * inv[k];
+            xr[k] = v;
+            rr[k] = t - diag[k] * v;
+            (far, near) = (near, v);
+        }
+    }
+
+    /// The coefficient plane starts of a two-dof radius-1 level's sequential in-row
+    /// couplings, when they are the ones every such level has. Forward: dof 0 couples to the
+    /// left node's (0, 1), dof 1 to the left node's (0, 1) and its own node's 0. Backward
+    /// (dof 1 first): dof 1 to the right node's (0, 1), dof 0 to its own node's 1 and the
+    /// right node's (0, 1). In the order the general loop subtracts them.
+    fn block_planes(&self, in_row: &[Vec<(usize, isize)>], forward: bool) -> Option<[usize; 5]> {
+        if self.dofs != 2 || self.radius != 1 {
+            return None;
+        }
+        let plane = self.plane() as isize;
+        let offsets = |d: usize| in_row[d].iter().map(|&(_, o)| o).collect::<Vec<_>>();
+        let start = |d: usize, i: usize| in_row[d][i].0;
+        if forward && offsets(0) == [-1, plane - 1] && offsets(1) == [-1, plane - 1, 0] {
+            Some([
+                start(0, 0),
+                start(0, 1),
+                start(1, 0),
+                start(1, 1),
+                start(1, 2),
+            ])
+        } else if !forward && offsets(1) == [1, plane + 1] && offsets(0) == [plane, 1, plane + 1] {
+            Some([
+                start(1, 0),
+                start(1, 1),
+                start(0, 0),
+                start(0, 1),
+                start(0, 2),
+            ])
+        } else {
+            None
+        }
+    }
+
+    /// The sequential part of a Gauss–Seidel row on a two-dof level (see
+    /// [`Self::block_planes`]), the latest unknowns carried in registers, in the general
+    /// loop's order of operations: why as for [`Self::pixel_row_sweep`].
+    #[inline(always)]
+    fn block_row_sweep(
+        &self,
+        c: [usize; 5],
+        inv_diag: &[T],
+        s: &[T],
+        x: &mut [T],
+        row: usize,
+        forward: bool,
+    ) {
+        let (w, plane) = (self.nodes_w, self.plane());
+        let coef = |i: usize| &self.coeffs[c[i] + row..][..w];
+        let (c0, c1, c2, c3, c4) = (coef(0), coef(1), coef(2), coef(3), coef(4));
+        let (inv0, inv1) = (&inv_diag[row..][..w], &inv_diag[plane + row..][..w]);
+        let (s0, s1) = (&s[..w], &s[w..2 * w]);
+        let (dof0, dof1) = x.split_at_mut(plane);
+        if forward {
+            let (mut left0, mut left1) = (dof0[row - 1], dof1[row - 1]);
+            let (x0, x1) = (&mut dof0[row..][..w], &mut dof1[row..][..w]);
+            for k in 0..w {
+                let v0 = if inv0[k] == T::default() {
+                    x0[k]
+                } else {
+                    (s0[k] - c0[k] * left0 - c1[k] * left1) * inv0[k]
+                };
+                x0[k] = v0;
+                let v1 = if inv1[k] == T::default() {
+                    x1[k]
+                } else {
+                    (s1[k] - c2[k] * left0 - c3[k] * left1 - c4[k] * v0) * inv1[k]
+                };
+                x1[k] = v1;
+                (left0, left1) = (v0, v1);
+            }
+        } else {
+            let (mut right0, mut right1) = (dof0[row + w], dof1[row + w]);
+            let (x0, x1) = (&mut dof0[row..][..w], &mut dof1[row..][..w]);
+            for k in (0..w).rev() {
+                let v1 = if inv1[k] == T::default() {
+                    x1[k]
+                } else {
+                    (s1[k] - c0[k] * right0 - c1[k] * right1) * inv1[k]
+                };
+                x1[k] = v1;
+                let v0 = if inv0[k] == T::default() {
+                    x0[k]
+                } else {
+                    (s0[k] - c2[k] * v1 - c3[k] * right0 - c4[k] * right1) * inv0[k]
+                };
+                x0[k] = v0;
+                (right0, right1) = (v0, v1);
+            }
+        }
+    }
+
+    /// [`Self::block_row_sweep`] forward from zero: also r = t − A_uu x_u.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn block_row_sweep_from_zero(
+        &self,
+        c: [usize; 5],
+        inv_diag: &[T],
+        (d0, d1): (usize, usize),
+        s: &[T],
+        x: &mut [T],
+        r: &mut [T],
+        row: usize,
+    ) {
+        let (w, plane) = (self.nodes_w, self.plane());
+        let coef = |i: usize| &self.coeffs[i + row..][..w];
+        let (c0, c1, c2, c3, c4) = (coef(c[0]), coef(c[1]), coef(c[2]), coef(c[3]), coef(c[4]));
+        let (diag0, diag1) = (coef(d0), coef(d1));
+        let (inv0, inv1) = (&inv_diag[row..][..w], &inv_diag[plane + row..][..w]);
+        let (s0, s1) = (&s[..w], &s[w..2 * w]);
+        let (dof0, dof1) = x.split_at_mut(plane);
+        let (res0, res1) = r.split_at_mut(plane);
+        let (mut left0, mut left1) = (dof0[row - 1], dof1[row - 1]);
+        let (x0, x1) = (&mut dof0[row..][..w], &mut dof1[row..][..w]);
+        let (r0, r1) = (&mut res0[row..][..w], &mut res1[row..][..w]);
+        for k in 0..w {
+            let t0 = s0[k] - c0[k] * left0 - c1[k] * left1;
+            let v0 = t0 * inv0[k];
+            x0[k] = v0;
+            r0[k] = t0 - diag0[k] * v0;
+            let t1 = s1[k] - c2[k] * left0 - c3[k] * left1 - c4[k] * v0;
+            let v1 = t1 * inv1[k];
+            x1[k] = v1;
+            r1[k] = t1 - diag1[k] * v1;
+            (left0, left1) = (v0, v1);
         }
     }
 
@@ -559,7 +814,6 @@ impl Transfer {
         let (fp, cp) = (fine.plane(), coarse.plane());
         let (fd, cd) = self.dof_counts::<FD, CD>();
         let (fw, cw) = (self.fine_w, coarse.nodes_w);
-        let cols = self.coarse_columns();
         for y in 0..self.fine_h {
             let coarse_row = coarse.padded(0, y / self.aggregate);
             let fine_row = fine.padded(0, y);
@@ -568,8 +822,14 @@ impl Transfer {
                 let out = &mut bc[j * cp + coarse_row..][..cw];
                 for d in 0..fd {
                     let rr = &r[d * fp + fine_row..][..fw];
-                    for x in 0..fw {
-                        out[cols[x]] += row_vals[(x * fd + d) * cd + j] * rr[x];
+                    // Aggregate by aggregate, its sum in a register: accumulating in `out`
+                    // node by node chains every add through a store and a reload.
+                    for (cx, o) in out.iter_mut().enumerate() {
+                        let mut sum = *o;
+                        for x in cx * self.aggregate..((cx + 1) * self.aggregate).min(fw) {
+                            sum += row_vals[(x * fd + d) * cd + j] * rr[x];
+                        }
+                        *o = sum;
                     }
                 }
             }
@@ -602,7 +862,7 @@ impl Transfer {
     ) {
         let (fp, cp) = (fine.plane(), coarse.plane());
         let (fd, cd) = self.dof_counts::<FD, CD>();
-        let (fw, cw) = (self.fine_w, coarse.nodes_w);
+        let fw = self.fine_w;
         let cols = self.coarse_columns();
         for y in 0..self.fine_h {
             let coarse_row = coarse.padded(0, y / self.aggregate);
@@ -610,11 +870,12 @@ impl Transfer {
             let row_vals = &vals[y * fw * fd * cd..][..fw * fd * cd];
             for d in 0..fd {
                 let out = &mut x[d * fp + fine_row..][..fw];
-                for j in 0..cd {
-                    let cx = &xc[j * cp + coarse_row..][..cw];
-                    for i in 0..fw {
-                        out[i] += row_vals[(i * fd + d) * cd + j] * cx[cols[i]];
+                for (i, o) in out.iter_mut().enumerate() {
+                    let mut sum = *o;
+                    for j in 0..cd {
+                        sum += row_vals[(i * fd + d) * cd + j] * xc[j * cp + coarse_row + cols[i]];
                     }
+                    *o = sum;
                 }
             }
         }

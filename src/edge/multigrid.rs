@@ -605,6 +605,45 @@ mod tests {
     }
 
     #[test]
+    fn block_level_gauss_seidel_matches_a_dense_sweep_both_ways() {
+        // A two-dof radius-1 level: the sweeps take the block path with unknowns carried in
+        // registers; the reference is the textbook sweep over the dense matrix.
+        let (w, h) = (16, 13);
+        let fine = poisson(w, h).to_grid();
+        let ramp: Vec<f64> = (0..w * h).map(|p| ((p * 7) % 11) as f64 / 11.0).collect();
+        let (t, _) = tentative(&fine, &[vec![1.0; w * h], ramp], 3);
+        let mut op = t.galerkin(&fine);
+        op.pin_empty_unknowns();
+        assert_eq!((op.dofs, op.radius), (2, 1));
+        let n = op.unknowns();
+        let dense = op.to_dense();
+        let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).cos()).collect();
+        let x0: Vec<f64> = (0..n).map(|i| (i as f64 * 0.3).sin()).collect();
+        let inv = op.inverse_diagonal();
+        for forward in [true, false] {
+            let mut want = x0.clone();
+            for step in 0..n {
+                let u = if forward { step } else { n - 1 - step };
+                let off: f64 = (0..n)
+                    .filter(|&v| v != u)
+                    .map(|v| dense[u * n + v] * want[v])
+                    .sum();
+                want[u] = (b[u] - off) / dense[u * n + u];
+            }
+            let mut got = op.pad::<f64>(&x0);
+            op.gauss_seidel(&inv, &mut got, &op.pad::<f64>(&b), forward);
+            let mut back = vec![0.0; n];
+            op.unpad(&got, &mut back);
+            for (u, (g, e)) in back.iter().zip(&want).enumerate() {
+                assert!(
+                    (g - e).abs() < 1e-9 * (1.0 + e.abs()),
+                    "{forward} {u}: {g} vs {e}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn pcg_reaches_its_tolerance_on_a_nearly_singular_system() {
         let (w, h) = (64, 48);
         let s = poisson(w, h);
