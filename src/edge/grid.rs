@@ -792,17 +792,20 @@ impl Transfer {
         coarse: &GridOperator<T>,
         bc: &mut [T],
     ) {
-        // Monomorphised on the dof counts every hierarchy has (pixels → 2 dofs → 2 dofs):
-        // loops of length 1 and 2 with run-time bounds cost more than their arithmetic.
-        match (self.fine_dofs, self.coarse_dofs) {
-            (1, 2) => self.restrict_dofs::<T, 1, 2>(vals, fine, r, coarse, bc),
-            (2, 2) => self.restrict_dofs::<T, 2, 2>(vals, fine, r, coarse, bc),
-            _ => self.restrict_dofs::<T, 0, 0>(vals, fine, r, coarse, bc),
+        // Monomorphised on the dof counts and aggregate sides every hierarchy has (pixels →
+        // 2 dofs over 3×3, then 2 dofs over 2×2): loops of length 1–3 with run-time bounds
+        // cost more than their arithmetic.
+        match (self.fine_dofs, self.coarse_dofs, self.aggregate) {
+            (1, 2, 3) => self.restrict_dofs::<T, 1, 2, 3>(vals, fine, r, coarse, bc),
+            (2, 2, 2) => self.restrict_dofs::<T, 2, 2, 2>(vals, fine, r, coarse, bc),
+            _ => self.restrict_dofs::<T, 0, 0, 0>(vals, fine, r, coarse, bc),
         }
     }
 
-    /// [`Self::restrict`] for `FD` fine and `CD` coarse dofs per node (0: read at run time).
-    fn restrict_dofs<T: Real, const FD: usize, const CD: usize>(
+    /// [`Self::restrict`] for `FD` fine and `CD` coarse dofs per node and aggregates of side
+    /// `AGG` (0: read at run time). Aggregate by aggregate, the coarse sums in registers:
+    /// accumulating in `bc` node by node chains every add through a store and a reload.
+    fn restrict_dofs<T: Real, const FD: usize, const CD: usize, const AGG: usize>(
         &self,
         vals: &[T],
         fine: &GridOperator<T>,
@@ -813,24 +816,33 @@ impl Transfer {
         bc.iter_mut().for_each(|v| *v = T::default());
         let (fp, cp) = (fine.plane(), coarse.plane());
         let (fd, cd) = self.dof_counts::<FD, CD>();
+        let agg = if AGG > 0 { AGG } else { self.aggregate };
         let (fw, cw) = (self.fine_w, coarse.nodes_w);
+        let node_vals = fd * cd;
+        let full = fw / agg;
         for y in 0..self.fine_h {
-            let coarse_row = coarse.padded(0, y / self.aggregate);
+            let coarse_row = coarse.padded(0, y / agg);
             let fine_row = fine.padded(0, y);
-            let row_vals = &vals[y * fw * fd * cd..][..fw * fd * cd];
-            for j in 0..cd {
-                let out = &mut bc[j * cp + coarse_row..][..cw];
-                for d in 0..fd {
-                    let rr = &r[d * fp + fine_row..][..fw];
-                    // Aggregate by aggregate, its sum in a register: accumulating in `out`
-                    // node by node chains every add through a store and a reload.
-                    for (cx, o) in out.iter_mut().enumerate() {
+            let row_vals = &vals[y * fw * node_vals..][..fw * node_vals];
+            for d in 0..fd {
+                let rr = &r[d * fp + fine_row..][..fw];
+                // Per coarse dof j, the running sums of this row's aggregates, in the order
+                // of the plain form: dof d's nodes left to right, then the next dof.
+                let mut add = |cx: usize, nodes: std::ops::Range<usize>| {
+                    for j in 0..cd {
+                        let o = &mut bc[j * cp + coarse_row + cx];
                         let mut sum = *o;
-                        for x in cx * self.aggregate..((cx + 1) * self.aggregate).min(fw) {
+                        for x in nodes.clone() {
                             sum += row_vals[(x * fd + d) * cd + j] * rr[x];
                         }
                         *o = sum;
                     }
+                };
+                for cx in 0..full {
+                    add(cx, cx * agg..cx * agg + agg);
+                }
+                if full < cw {
+                    add(full, full * agg..fw);
                 }
             }
         }
@@ -845,14 +857,16 @@ impl Transfer {
         fine: &GridOperator<T>,
         x: &mut [T],
     ) {
-        match (self.fine_dofs, self.coarse_dofs) {
-            (1, 2) => self.prolong_add_dofs::<T, 1, 2>(vals, coarse, xc, fine, x),
-            (2, 2) => self.prolong_add_dofs::<T, 2, 2>(vals, coarse, xc, fine, x),
-            _ => self.prolong_add_dofs::<T, 0, 0>(vals, coarse, xc, fine, x),
+        match (self.fine_dofs, self.coarse_dofs, self.aggregate) {
+            (1, 2, 3) => self.prolong_add_dofs::<T, 1, 2, 3>(vals, coarse, xc, fine, x),
+            (2, 2, 2) => self.prolong_add_dofs::<T, 2, 2, 2>(vals, coarse, xc, fine, x),
+            _ => self.prolong_add_dofs::<T, 0, 0, 0>(vals, coarse, xc, fine, x),
         }
     }
 
-    fn prolong_add_dofs<T: Real, const FD: usize, const CD: usize>(
+    /// [`Self::prolong_add`] monomorphised as [`Self::restrict_dofs`]: per aggregate its
+    /// coarse values read once, each fine node's sum in a register.
+    fn prolong_add_dofs<T: Real, const FD: usize, const CD: usize, const AGG: usize>(
         &self,
         vals: &[T],
         coarse: &GridOperator<T>,
@@ -862,20 +876,29 @@ impl Transfer {
     ) {
         let (fp, cp) = (fine.plane(), coarse.plane());
         let (fd, cd) = self.dof_counts::<FD, CD>();
-        let fw = self.fine_w;
-        let cols = self.coarse_columns();
+        let agg = if AGG > 0 { AGG } else { self.aggregate };
+        let (fw, cw) = (self.fine_w, coarse.nodes_w);
+        let full = fw / agg;
         for y in 0..self.fine_h {
-            let coarse_row = coarse.padded(0, y / self.aggregate);
+            let coarse_row = coarse.padded(0, y / agg);
             let fine_row = fine.padded(0, y);
             let row_vals = &vals[y * fw * fd * cd..][..fw * fd * cd];
             for d in 0..fd {
                 let out = &mut x[d * fp + fine_row..][..fw];
-                for (i, o) in out.iter_mut().enumerate() {
-                    let mut sum = *o;
-                    for j in 0..cd {
-                        sum += row_vals[(i * fd + d) * cd + j] * xc[j * cp + coarse_row + cols[i]];
+                let mut add = |cx: usize, nodes: std::ops::Range<usize>| {
+                    for i in nodes {
+                        let mut sum = out[i];
+                        for j in 0..cd {
+                            sum += row_vals[(i * fd + d) * cd + j] * xc[j * cp + coarse_row + cx];
+                        }
+                        out[i] = sum;
                     }
-                    *o = sum;
+                };
+                for cx in 0..full {
+                    add(cx, cx * agg..cx * agg + agg);
+                }
+                if full < cw {
+                    add(full, full * agg..fw);
                 }
             }
         }

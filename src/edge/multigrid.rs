@@ -362,8 +362,24 @@ pub struct SolveStats {
     pub restarted: bool,
 }
 
+/// a · b, in eight interleaved partial sums: one running sum is a chain of dependent adds
+/// that no compiler may reorder, and CG takes four of these per iteration.
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    const LANES: usize = 8;
+    let (a_blocks, b_blocks) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let tail: f64 = a_blocks
+        .remainder()
+        .iter()
+        .zip(b_blocks.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    let mut sums = [0.0; LANES];
+    for (x, y) in a_blocks.zip(b_blocks) {
+        for k in 0..LANES {
+            sums[k] += x[k] * y[k];
+        }
+    }
+    sums.iter().sum::<f64>() + tail
 }
 
 /// Solve A x = b (unpadded pixel vectors) by multigrid-preconditioned CG from the start `x`,
