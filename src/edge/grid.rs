@@ -2,11 +2,11 @@
 //! works on: node (x, y) carries `dofs` unknowns and couples to the nodes within `radius`.
 //!
 //! Why this layout: coefficients and vectors are padded planes (structure of arrays, one
-//! plane per upper tap and dof pair, a zero halo of `radius` nodes), so an operator row pass is a
-//! few branch-free, vectorisable multiply-adds over contiguous rows, instead of a gathered
-//! dot product per unknown. Gauss–Seidel keeps its lexicographic order: per row, the
+//! plane per upper tap and dof pair, a zero halo of `radius` nodes), so an operator row pass
+//! is a few branch-free, vectorisable multiply-adds over contiguous rows, instead of a
+//! gathered dot product per unknown. Gauss–Seidel keeps its lexicographic order: per row, the
 //! couplings to other rows are gathered in one vectorised pass, and only the in-row ones
-//! stay sequential.
+//! stay sequential (on pixel and two-dof levels, with the latest unknowns in registers).
 
 use std::ops::{Add, AddAssign, Div, Mul, Sub};
 

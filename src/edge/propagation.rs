@@ -6,12 +6,13 @@
 //! Set `DME_EDGE_DEBUG=1` to print every solve's iterations, residual and times to stderr;
 //! the same figures are returned as [`SolveStats`].
 //!
-//! Measured at 360×360 (kodim05 crop, tolerance 1e-2): Zhuo–Sim 18 iterations, variance
-//! ratio 22, structure guide 33 (a first version with constant-only 2×2 aggregation needed
-//! 358–492 at 1e-6; Jacobi-PCG needs thousands). On a harder 360×360 photograph (coffee):
-//! 30–35 iterations per solve, about 0.15 s setup (Galerkin products) and 0.8 s solve each
-//! on the busy 2-core machine; the maps stay within 0.02 px (mean 0.0005 px) of a 1e-8
-//! solve.
+//! Measured at 360×360 with the session-2 hierarchy (kodim05 crop, tolerance 1e-2): Zhuo–Sim
+//! 18 iterations, variance ratio 22, structure guide 33 (a first version with constant-only
+//! 2×2 aggregation needed 358–492 at 1e-6; Jacobi-PCG needs thousands). Now, on the harder
+//! coffee crop: 16, 19 and 16 iterations (the structure solve warm-started), 20–45 ms setup
+//! and 0.2–0.4 s solve each on the shared 2-core machine (`DME_EDGE_DEBUG`); the maps stay
+//! within 0.12 px at one pixel (mean 0.0006 px) of a 1e-8 solve
+//! (`cargo run --release --example edge_tol -- 0 crop.png`).
 
 use super::grid::GridOperator;
 pub use super::multigrid::SolveStats;
