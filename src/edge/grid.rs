@@ -10,6 +10,17 @@
 
 use std::ops::{Add, AddAssign, Div, Mul, Sub};
 
+/// Gauss–Seidel's update of one unknown: t / A_uu, or its old value where the diagonal is
+/// not positive (`inv` = 0, see [`GridOperator::inverse_diagonal`]).
+#[inline(always)]
+fn relax<T: Real>(t: T, inv: T, old: T) -> T {
+    if inv == T::default() {
+        old
+    } else {
+        t * inv
+    }
+}
+
 /// The float types a level is stored in (f64 for the CG operator, f32 in the preconditioner).
 pub trait Real:
     Copy
@@ -540,11 +551,7 @@ impl<T: Real> GridOperator<T> {
             let (mut far, mut near) = (x[row - 2], x[row - 1]);
             let xr = &mut x[row..][..w];
             for k in 0..w {
-                let v = if inv[k] == T::default() {
-                    xr[k]
-                } else {
-                    (s[k] - ca[k] * far - cb[k] * near) * inv[k]
-                };
+                let v = relax(s[k] - ca[k] * far - cb[k] * near, inv[k], xr[k]);
                 xr[k] = v;
                 (far, near) = (near, v);
             }
@@ -553,11 +560,7 @@ impl<T: Real> GridOperator<T> {
             let (mut near, mut far) = (x[row + w], x[row + w + 1]);
             let xr = &mut x[row..][..w];
             for k in (0..w).rev() {
-                let v = if inv[k] == T::default() {
-                    xr[k]
-                } else {
-                    (s[k] - ca[k] * near - cb[k] * far) * inv[k]
-                };
+                let v = relax(s[k] - ca[k] * near - cb[k] * far, inv[k], xr[k]);
                 xr[k] = v;
                 (far, near) = (near, v);
             }
@@ -647,17 +650,13 @@ impl<T: Real> GridOperator<T> {
             let (mut left0, mut left1) = (dof0[row - 1], dof1[row - 1]);
             let (x0, x1) = (&mut dof0[row..][..w], &mut dof1[row..][..w]);
             for k in 0..w {
-                let v0 = if inv0[k] == T::default() {
-                    x0[k]
-                } else {
-                    (s0[k] - c0[k] * left0 - c1[k] * left1) * inv0[k]
-                };
+                let v0 = relax(s0[k] - c0[k] * left0 - c1[k] * left1, inv0[k], x0[k]);
                 x0[k] = v0;
-                let v1 = if inv1[k] == T::default() {
-                    x1[k]
-                } else {
-                    (s1[k] - c2[k] * left0 - c3[k] * left1 - c4[k] * v0) * inv1[k]
-                };
+                let v1 = relax(
+                    s1[k] - c2[k] * left0 - c3[k] * left1 - c4[k] * v0,
+                    inv1[k],
+                    x1[k],
+                );
                 x1[k] = v1;
                 (left0, left1) = (v0, v1);
             }
@@ -665,17 +664,13 @@ impl<T: Real> GridOperator<T> {
             let (mut right0, mut right1) = (dof0[row + w], dof1[row + w]);
             let (x0, x1) = (&mut dof0[row..][..w], &mut dof1[row..][..w]);
             for k in (0..w).rev() {
-                let v1 = if inv1[k] == T::default() {
-                    x1[k]
-                } else {
-                    (s1[k] - c0[k] * right0 - c1[k] * right1) * inv1[k]
-                };
+                let v1 = relax(s1[k] - c0[k] * right0 - c1[k] * right1, inv1[k], x1[k]);
                 x1[k] = v1;
-                let v0 = if inv0[k] == T::default() {
-                    x0[k]
-                } else {
-                    (s0[k] - c2[k] * v1 - c3[k] * right0 - c4[k] * right1) * inv0[k]
-                };
+                let v0 = relax(
+                    s0[k] - c2[k] * v1 - c3[k] * right0 - c4[k] * right1,
+                    inv0[k],
+                    x0[k],
+                );
                 x0[k] = v0;
                 (right0, right1) = (v0, v1);
             }
