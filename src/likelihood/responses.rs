@@ -94,6 +94,9 @@ pub fn horizontal_pass_dispatch(
     horizontal_pass(grad, plan, half, y0, y1)
 }
 
+/// Columns per register block of the filter passes.
+const BLOCK: usize = 16;
+
 /// Horizontal pass of `grad` for output rows `[y0, y1)` with the column taps of `plan`.
 #[inline(always)]
 pub fn horizontal_pass(
@@ -118,10 +121,30 @@ pub fn horizontal_pass(
         for (j, (tr, ti)) in plan.col_taps.iter().enumerate() {
             let out_re = &mut re[j][r * w..(r + 1) * w];
             let out_im = &mut im[j][r * w..(r + 1) * w];
-            // out[c] = Σ_t g[t]·padded[c + 2h − t]
+            // out[c] = Σ_t g[t]·padded[c + 2h − t], tap by tap in order. Blocks of columns
+            // keep their sums in registers across all taps (a tap costs one load per column,
+            // not three loads and two stores); the rest of the row takes the plain loop.
+            let mut c0 = 0;
+            while c0 + BLOCK <= w {
+                let (mut sre, mut sim) = ([0f32; BLOCK], [0f32; BLOCK]);
+                for t in 0..taps {
+                    let (gr, gi) = (tr[t], ti[t]);
+                    let src: &[f32; BLOCK] = padded[2 * half - t + c0..][..BLOCK]
+                        .try_into()
+                        .expect("a block");
+                    for k in 0..BLOCK {
+                        sre[k] += gr * src[k];
+                        sim[k] += gi * src[k];
+                    }
+                }
+                out_re[c0..c0 + BLOCK].copy_from_slice(&sre);
+                out_im[c0..c0 + BLOCK].copy_from_slice(&sim);
+                c0 += BLOCK;
+            }
+            let (out_re, out_im) = (&mut out_re[c0..], &mut out_im[c0..]);
             for t in 0..taps {
                 let (gr, gi) = (tr[t], ti[t]);
-                let src = &padded[2 * half - t..2 * half - t + w];
+                let src = &padded[2 * half - t + c0..2 * half - t + w];
                 for ((o_re, o_im), &s) in out_re.iter_mut().zip(out_im.iter_mut()).zip(src) {
                     *o_re += gr * s;
                     *o_im += gi * s;
@@ -155,13 +178,31 @@ pub fn vertical_power<const FMA: bool>(
     acc_re.fill(0.0);
     acc_im.fill(0.0);
     let (pre, pim) = (&pass.re[col], &pass.im[col]);
-    // Band-local source row for tap t: r + 2h − t, with 2h = taps − 1.
+    // Band-local source row for tap t: r + 2h − t, with 2h = taps − 1. Blocks of columns
+    // with their sums in registers, as in `horizontal_pass`; the rest takes the plain loop.
+    let mut x0 = 0;
+    while x0 + BLOCK <= w {
+        let (mut sum_re, mut sum_im) = ([0f32; BLOCK], [0f32; BLOCK]);
+        for t in 0..taps {
+            let row = r + taps - 1 - t;
+            let sre: &[f32; BLOCK] = pre[row * w + x0..][..BLOCK].try_into().expect("a block");
+            let sim: &[f32; BLOCK] = pim[row * w + x0..][..BLOCK].try_into().expect("a block");
+            let (gr, gi) = (tr[t], ti[t]);
+            for k in 0..BLOCK {
+                sum_re[k] = fmadd::<FMA>(gr, sre[k], fmadd::<FMA>(-gi, sim[k], sum_re[k]));
+                sum_im[k] = fmadd::<FMA>(gr, sim[k], fmadd::<FMA>(gi, sre[k], sum_im[k]));
+            }
+        }
+        acc_re[x0..x0 + BLOCK].copy_from_slice(&sum_re);
+        acc_im[x0..x0 + BLOCK].copy_from_slice(&sum_im);
+        x0 += BLOCK;
+    }
     for t in 0..taps {
         let row = r + taps - 1 - t;
         let sre = &pre[row * w..(row + 1) * w];
         let sim = &pim[row * w..(row + 1) * w];
         let (gr, gi) = (tr[t], ti[t]);
-        for x in 0..w {
+        for x in x0..w {
             acc_re[x] = fmadd::<FMA>(gr, sre[x], fmadd::<FMA>(-gi, sim[x], acc_re[x]));
             acc_im[x] = fmadd::<FMA>(gr, sim[x], fmadd::<FMA>(gi, sre[x], acc_im[x]));
         }
