@@ -58,9 +58,26 @@ pub fn convolve_1d(src: &Plane, taps: &[f32], horizontal: bool) -> Plane {
                 *v = src.data[y * w + crate::plane::mirror_index(i as isize - half, w)];
             }
             let row = out.row_mut(y);
-            for (x, o) in row.iter_mut().enumerate() {
+            // in[x − (k − half)] sits at line[x + half − (k − half)] = line[x + 2·half − k].
+            // Blocks of 16 outputs, tap by tap: the same sums in the same order, vectorised
+            // across x instead of one scalar chain per output.
+            const BLOCK: usize = 16;
+            let mut x0 = 0;
+            while x0 + BLOCK <= w {
+                let mut sums = [0f32; BLOCK];
+                for (k, &t) in taps.iter().enumerate() {
+                    let src: &[f32; BLOCK] = line[x0 + 2 * half as usize - k..][..BLOCK]
+                        .try_into()
+                        .expect("a block");
+                    for (s, &v) in sums.iter_mut().zip(src) {
+                        *s += t * v;
+                    }
+                }
+                row[x0..x0 + BLOCK].copy_from_slice(&sums);
+                x0 += BLOCK;
+            }
+            for (x, o) in row.iter_mut().enumerate().skip(x0) {
                 let mut s = 0f32;
-                // in[x − (k − half)] sits at line[x + half − (k − half)] = line[x + 2·half − k].
                 for (k, &t) in taps.iter().enumerate() {
                     s += t * line[x + 2 * half as usize - k];
                 }
@@ -155,6 +172,24 @@ pub fn bilinear(p: &Plane, x: f32, y: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn row_convolution_equals_the_textbook_sum_in_blocks_and_tail() {
+        // 37 columns: two blocks of 16 and a tail of 5, with mirrored borders.
+        let img = Plane::from_fn(37, 4, |x, y| ((x * 13 + y * 7) % 17) as f32 / 17.0);
+        let taps = [0.1f32, -0.25, 0.5, 0.3, -0.05];
+        let out = convolve_1d(&img, &taps, true);
+        for y in 0..4 {
+            for x in 0..37 {
+                let mut want = 0f32;
+                for (k, &t) in taps.iter().enumerate() {
+                    let sx = crate::plane::mirror_index(x as isize - (k as isize - 2), 37);
+                    want += t * img.get(sx, y);
+                }
+                assert_eq!(out.get(x, y), want, "({x}, {y})");
+            }
+        }
+    }
 
     #[test]
     fn derivative_filters_are_exact_on_polynomials() {
