@@ -200,6 +200,8 @@ fn synth_bad_inputs_are_clear_errors() {
     assert_one_line_error(&o, "cannot write");
     let o = synth(&out, &["--count", "2", "--test", "5"]);
     assert_one_line_error(&o, "test images");
+    let o = synth(&out, &["--count", "2", "--size", "32", "--in-focus", "0.7"]);
+    assert_one_line_error(&o, "in-focus share");
 }
 
 fn tiny_set(dir: &Path) {

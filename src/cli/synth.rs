@@ -42,6 +42,10 @@ pub struct Args {
     /// Standard deviation of added white noise, on [0, 1] intensities.
     #[arg(long, default_value_t = 0.0)]
     noise: f32,
+    /// Share of the radius draws that fall inside the depth of field and are clamped to 0.5 px,
+    /// as in photographs with a subject in focus (0 = radii uniform on [0.5, 6]; at most 0.5).
+    #[arg(long, default_value_t = 0.0)]
+    in_focus: f32,
     /// Folder of sharp photographs (searched recursively for PNG/JPEG/TIFF); crops are screened
     /// for sharpness. Default: procedural dead-leaves images.
     #[arg(long)]
@@ -94,6 +98,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         test_count,
         size: args.size,
         noise_sigma: args.noise,
+        in_focus: args.in_focus,
         sources: args.sources.clone(),
         ..SynthOptions::default()
     };

@@ -40,24 +40,59 @@ pub const MIN_REGION_GAP: f32 = 0.5;
 pub const MIN_GRADUAL_SPREAD: f32 = 1.0;
 
 /// A random map of `kind`, `size × size`, radii in [0.5, 6] on the blur's 0.05 grid.
-pub fn random_map(kind: MapKind, size: usize, rng: &mut impl Rng) -> Plane {
-    let (lo, hi) = (MIN_RADIUS as f32, MAX_RADIUS as f32);
+///
+/// `in_focus` is the share of radius draws that fall inside the depth of field. A thin lens
+/// blurs every depth near the focal plane by less than a pixel, and ground truth clamps it to
+/// 0.5 (SPEC §6), so real photographs have whole regions at exactly 0.5 px — the subject in
+/// focus — which radii drawn uniformly from [0.5, 6] never give. Draws are uniform on
+/// [lo, 6] with lo ≤ 0.5 chosen so that a share `in_focus` of them lies below 0.5, then clamped:
+/// uniform maps are then in focus, piecewise maps have in-focus regions, and gradual maps run
+/// flat where they cross the focal plane. 0 gives the uniform [0.5, 6] draws (the same maps as
+/// before the option existed, draw for draw).
+pub fn random_map(kind: MapKind, size: usize, in_focus: f32, rng: &mut impl Rng) -> Plane {
+    let (floor, hi) = (MIN_RADIUS as f32, MAX_RADIUS as f32);
+    let p = in_focus.clamp(0.0, 0.9);
+    // Solve (floor − lo) / (hi − lo) = p for lo.
+    let draw = Draw {
+        lo: (floor - p * hi) / (1.0 - p),
+        hi,
+        floor,
+    };
     let map = match kind {
-        MapKind::Uniform => Plane::filled(size, size, rng.random_range(lo..=hi)),
-        MapKind::Piecewise => piecewise(size, lo, hi, rng),
+        MapKind::Uniform => Plane::filled(size, size, draw.sample(rng)),
+        MapKind::Piecewise => piecewise(size, &draw, rng),
         MapKind::Gradual => {
             if rng.random_bool(0.5) {
-                ramp(size, lo, hi, rng)
+                ramp(size, &draw, rng)
             } else {
-                smooth_field(size, lo, hi, rng)
+                smooth_field(size, &draw, rng)
             }
         }
     };
-    map.map(|r| quantise_radius(r) as f32)
+    map.map(|r| quantise_radius(r.max(floor)) as f32)
+}
+
+/// Radius draws: uniform on [lo, hi], clamped to `floor` by the caller (lo < floor puts a
+/// share of the draws in focus).
+struct Draw {
+    lo: f32,
+    hi: f32,
+    floor: f32,
+}
+
+impl Draw {
+    fn sample(&self, rng: &mut impl Rng) -> f32 {
+        rng.random_range(self.lo..=self.hi)
+    }
+
+    /// The radius a draw stands for.
+    fn radius(&self, v: f32) -> f32 {
+        v.max(self.floor)
+    }
 }
 
 /// Voronoi partition of 2–4 well-separated seeds, one radius per cell.
-fn piecewise(size: usize, lo: f32, hi: f32, rng: &mut impl Rng) -> Plane {
+fn piecewise(size: usize, draw: &Draw, rng: &mut impl Rng) -> Plane {
     let regions = rng.random_range(2..=4usize);
     let s = size as f32;
     // Seeds at least size/4 apart, so no cell is a sliver (retry; fall back to fewer checks).
@@ -75,7 +110,7 @@ fn piecewise(size: usize, lo: f32, hi: f32, rng: &mut impl Rng) -> Plane {
     }
     let mut values: Vec<f32> = Vec::with_capacity(regions);
     while values.len() < regions {
-        let v = rng.random_range(lo..=hi);
+        let v = draw.radius(draw.sample(rng));
         if values.iter().all(|&u| (u - v).abs() >= MIN_REGION_GAP) {
             values.push(v);
         }
@@ -96,20 +131,21 @@ fn piecewise(size: usize, lo: f32, hi: f32, rng: &mut impl Rng) -> Plane {
     })
 }
 
-/// Two distinct radii `a`, `b` in [lo, hi] with |a − b| ≥ MIN_GRADUAL_SPREAD.
-fn spread_pair(lo: f32, hi: f32, rng: &mut impl Rng) -> (f32, f32) {
+/// Two draws `a`, `b` whose radii differ by at least MIN_GRADUAL_SPREAD (the map between them
+/// is clamped afterwards, so a draw below the floor makes a flat in-focus part).
+fn spread_pair(draw: &Draw, rng: &mut impl Rng) -> (f32, f32) {
     loop {
-        let a = rng.random_range(lo..=hi);
-        let b = rng.random_range(lo..=hi);
-        if (a - b).abs() >= MIN_GRADUAL_SPREAD {
+        let a = draw.sample(rng);
+        let b = draw.sample(rng);
+        if (draw.radius(a) - draw.radius(b)).abs() >= MIN_GRADUAL_SPREAD {
             return (a, b);
         }
     }
 }
 
 /// Linear ramp from `a` to `b` along a random direction, spanning the whole image.
-fn ramp(size: usize, lo: f32, hi: f32, rng: &mut impl Rng) -> Plane {
-    let (a, b) = spread_pair(lo, hi, rng);
+fn ramp(size: usize, draw: &Draw, rng: &mut impl Rng) -> Plane {
+    let (a, b) = spread_pair(draw, rng);
     let theta = rng.random_range(0.0..2.0 * PI);
     let (c, s) = (theta.cos(), theta.sin());
     let proj = |x: f32, y: f32| x * c + y * s;
@@ -124,8 +160,8 @@ fn ramp(size: usize, lo: f32, hi: f32, rng: &mut impl Rng) -> Plane {
 }
 
 /// A sum of 3 low-frequency cosines (at most 1.25 cycles across the image), rescaled to [a, b].
-fn smooth_field(size: usize, lo: f32, hi: f32, rng: &mut impl Rng) -> Plane {
-    let (a, b) = spread_pair(lo, hi, rng);
+fn smooth_field(size: usize, draw: &Draw, rng: &mut impl Rng) -> Plane {
+    let (a, b) = spread_pair(draw, rng);
     let (a, b) = (a.min(b), a.max(b));
     let waves: Vec<(f32, f32, f32)> = (0..3)
         .map(|_| {
@@ -183,10 +219,10 @@ mod tests {
     fn maps_have_the_promised_structure() {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         for _ in 0..12 {
-            let u = random_map(MapKind::Uniform, 48, &mut rng);
+            let u = random_map(MapKind::Uniform, 48, 0.0, &mut rng);
             assert_eq!(distinct(&u).len(), 1);
 
-            let p = random_map(MapKind::Piecewise, 48, &mut rng);
+            let p = random_map(MapKind::Piecewise, 48, 0.0, &mut rng);
             let vals = distinct(&p);
             assert!((2..=4).contains(&vals.len()), "{vals:?}");
             // Sharp: neighbours are equal or jump by at least the region gap, nothing between.
@@ -197,7 +233,7 @@ mod tests {
                 }
             }
 
-            let g = random_map(MapKind::Gradual, 48, &mut rng);
+            let g = random_map(MapKind::Gradual, 48, 0.0, &mut rng);
             let (lo, hi) = g.min_max();
             assert!(hi - lo >= MIN_GRADUAL_SPREAD - 0.05, "spread {}", hi - lo);
             assert!(max_neighbour_step(&g) <= 0.4, "not gradual");
@@ -212,6 +248,45 @@ mod tests {
                     .iter()
                     .all(|&r| ((r - 0.5) / 0.05 - ((r - 0.5) / 0.05).round()).abs() < 1e-3));
             }
+        }
+    }
+
+    #[test]
+    fn an_in_focus_share_clamps_that_share_of_the_draws_to_half_a_pixel() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let n = 400;
+        let mut in_focus = |kind| {
+            (0..n)
+                .filter(|_| {
+                    let m = random_map(kind, 32, 0.25, &mut rng);
+                    m.data.contains(&0.5)
+                })
+                .count() as f64
+                / n as f64
+        };
+        // A uniform map is one draw: in focus a quarter of the time.
+        let u = in_focus(MapKind::Uniform);
+        assert!((u - 0.25).abs() < 0.06, "uniform maps in focus: {u}");
+        // Piecewise maps have 2–4 draws (at most one in focus, by the region gap): more often.
+        let p = in_focus(MapKind::Piecewise);
+        assert!(
+            p > 0.3 && p < 0.75,
+            "piecewise maps with an in-focus region: {p}"
+        );
+        // Without the option no map ever reaches the floor exactly in a uniform draw...
+        let none = (0..n)
+            .filter(|_| random_map(MapKind::Uniform, 8, 0.0, &mut rng).data[0] == 0.5)
+            .count();
+        assert!(
+            none <= 2,
+            "{none} of {n} uniform draws at 0.5 without the option"
+        );
+        // ...and with it the maps keep their promised structure.
+        for _ in 0..40 {
+            let g = random_map(MapKind::Gradual, 96, 0.25, &mut rng);
+            let (lo, hi) = g.min_max();
+            assert!(lo >= 0.5 && hi <= 6.0 && hi - lo >= MIN_GRADUAL_SPREAD - 0.05);
+            assert!(max_neighbour_step(&g) <= 0.4, "not gradual");
         }
     }
 }

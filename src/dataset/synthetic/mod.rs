@@ -40,6 +40,9 @@ pub struct SynthOptions {
     pub size: usize,
     /// σ of the added white noise on [0, 1] intensities (0 = none).
     pub noise_sigma: f32,
+    /// Share of the radius draws inside the depth of field, clamped to 0.5 px (see
+    /// [`random_map`]; 0 = radii uniform on [0.5, 6]).
+    pub in_focus: f32,
     /// Folder of sharp photographs; `None` = procedural dead leaves.
     pub sources: Option<PathBuf>,
     pub screen: ScreenConfig,
@@ -54,6 +57,7 @@ impl Default for SynthOptions {
             test_count: 25,
             size: 239,
             noise_sigma: 0.0,
+            in_focus: 0.0,
             sources: None,
             screen: ScreenConfig::default(),
             dead_leaves: DeadLeavesConfig::default(),
@@ -145,7 +149,7 @@ pub fn make_sample(
     };
     // Quantise the source as the PNG will store it, so sharp/<id>.png is exactly the blur input.
     let sharp = sharp.map(|v| (v.clamp(0.0, 1.0) * 65535.0).round() / 65535.0);
-    let truth = random_map(kind, opts.size, &mut rng);
+    let truth = random_map(kind, opts.size, opts.in_focus, &mut rng);
     let mut blurred = gather_blur(&sharp, &truth)?;
     if opts.noise_sigma > 0.0 {
         let normal = Normal::new(0.0f32, opts.noise_sigma)
@@ -185,6 +189,12 @@ fn validate(opts: &SynthOptions) -> Result<()> {
         return Err(DmeError::Config(format!(
             "noise sigma must be a finite number ≥ 0, got {}",
             opts.noise_sigma
+        )));
+    }
+    if !(0.0..=0.5).contains(&opts.in_focus) {
+        return Err(DmeError::Config(format!(
+            "the in-focus share must be within [0, 0.5], got {}",
+            opts.in_focus
         )));
     }
     Ok(())
@@ -250,6 +260,7 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
             "test_count": opts.test_count,
             "size": opts.size,
             "noise_sigma": tidy(opts.noise_sigma),
+            "in_focus": tidy(opts.in_focus),
             "sources": source_name,
             "sources_too_small": sources.as_ref().map(|s| s.too_small),
             "r_min": tidy(MIN_RADIUS as f32),
