@@ -43,6 +43,25 @@ fn deblur_and_detect_tables_and_plot() {
         .parse()
         .unwrap();
     assert!(true_gain > 0.5, "{gain_line}");
+    // The SPEC's B exactly (no map erosion), recorded with the results.
+    let settings = dir.path().join("deblur.json");
+    let o = run(&[
+        "eval",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--methods",
+        "ml",
+        "--deblur",
+        "--deblur-erosion",
+        "0",
+        "--json",
+        settings.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&settings).unwrap()).unwrap();
+    let erosion = v.pointer("/deblur/settings/map_erosion");
+    assert_eq!(erosion, Some(&serde_json::json!(0)), "{v}");
 
     let plot = dir.path().join("pr.png");
     let json = dir.path().join("detect.json");

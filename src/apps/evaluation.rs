@@ -83,6 +83,8 @@ pub struct DeblurReport {
     pub mean: Vec<Quality>,
     /// mean − mean_blurry per column.
     pub gain: Vec<Quality>,
+    /// The deconvolution's settings (λ, α, solver, map erosion).
+    pub settings: DeblurConfig,
 }
 
 /// Deblur every entry that has a `sharp` image with every method's map and score the results.
@@ -162,6 +164,7 @@ pub fn deblur_evaluation(
         mean_blurry,
         mean,
         gain,
+        settings: options.deblur.clone(),
     })
 }
 

@@ -34,6 +34,10 @@ pub struct Args {
     /// CG iterations per IRLS pass at most.
     #[arg(long, default_value_t = DeblurConfig::default().cg_max_iterations)]
     cg_iterations: usize,
+    /// Build the blur from the map's minimum over a (2K+1)² window: a radius overestimated near
+    /// a depth edge rings, one underestimated leaves a little blur (0 = the map as given).
+    #[arg(long, value_name = "K", default_value_t = DeblurConfig::default().map_erosion)]
+    erosion: usize,
     /// Print the time of each stage (and CG iterations) to stderr.
     #[arg(long)]
     timings: bool,
@@ -65,6 +69,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         irls_passes: args.passes,
         cg_tolerance: args.cg_tolerance,
         cg_max_iterations: args.cg_iterations,
+        map_erosion: args.erosion,
         ..DeblurConfig::default()
     };
     let mut timings = Timings::default();

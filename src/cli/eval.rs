@@ -61,6 +61,11 @@ pub struct Args {
     /// each method's deblurred result against the dataset's sharp images, and the mean gain.
     #[arg(long, conflicts_with = "detect")]
     deblur: bool,
+    /// With --deblur: the blur is built from each map's minimum over a (2K+1)² window, for
+    /// every method and the true map alike (0 = the maps as given, SPEC §7's B).
+    #[arg(long, value_name = "K", requires = "deblur",
+          default_value_t = dme::apps::DeblurConfig::default().map_erosion)]
+    deblur_erosion: usize,
     /// Blur-detection evaluation instead (paper Tables 11-12): best-β accuracy and area under
     /// the precision-recall curve per method. Ground truth: the dataset's maps (r > 1.5 px =
     /// defocused) or --masks.
@@ -162,7 +167,10 @@ fn run_applications(
             let opts = DeblurEvalOptions {
                 split: split.clone(),
                 include_true_map: true,
-                ..DeblurEvalOptions::default()
+                deblur: dme::apps::DeblurConfig {
+                    map_erosion: args.deblur_erosion,
+                    ..Default::default()
+                },
             };
             let report = deblur_evaluation(&dataset, &maps, methods, &opts)?;
             println!("{title}: deblurring, PSNR/SSIM against the sharp images\n");
