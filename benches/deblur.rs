@@ -1,0 +1,48 @@
+//! Deblurring (paper §5.1) of a 360×360 RGB crop of the bundled photograph with its full-method
+//! map: the target is ≤ 5 s. The map is estimated once, outside the measurement.
+
+// The binary's allocator (src/main.rs), so the figures are what `dme` runs.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use dme::apps::{deblur_image, DeblurConfig};
+use dme::pipeline::{estimate, EstimateOptions, Method};
+
+fn deblur(c: &mut Criterion) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/coffee.png");
+    let mut image = dme::imageio::load_image(&path).unwrap();
+    for ch in &mut image.channels {
+        *ch = ch.crop(120, 20, 360, 360);
+    }
+    let luminance = dme::imageio::load_luminance(&path)
+        .unwrap()
+        .crop(120, 20, 360, 360);
+    let model = dme::rtf::Model::embedded(true).unwrap();
+    let map = estimate(
+        &luminance,
+        Method::Full,
+        &EstimateOptions::default(),
+        Some(&model),
+        &mut dme::Timings::default(),
+    )
+    .unwrap();
+    let mut g = c.benchmark_group("deblur_360_rgb");
+    g.sample_size(10);
+    for (name, erosion) in [
+        ("default", DeblurConfig::default().map_erosion),
+        ("spec_b", 0),
+    ] {
+        let cfg = DeblurConfig {
+            map_erosion: erosion,
+            ..DeblurConfig::default()
+        };
+        g.bench_function(name, |b| {
+            b.iter(|| deblur_image(&image, &map, &cfg).unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, deblur);
+criterion_main!(benches);
