@@ -20,16 +20,15 @@ fn deblur_and_detect_tables_and_plot() {
         "64",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let o = run(&[
-        "eval",
-        "--dataset",
-        ds.to_str().unwrap(),
-        "--methods",
-        "ml",
-        "--deblur",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let out = stdout(&o);
+    let deblur_eval = |extra: &[&str]| {
+        let mut args = vec!["eval", "--dataset", ds.to_str().unwrap()];
+        args.extend(["--methods", "ml", "--deblur"]);
+        args.extend(extra);
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        o
+    };
+    let out = stdout(&deblur_eval(&[]));
     assert!(out.contains("gain") && out.contains("true map"), "{out}");
     // Deblurring with the true map must raise the mean PSNR over the blurry input.
     let gain_line = out.lines().find(|l| l.starts_with("gain")).unwrap();
@@ -45,19 +44,12 @@ fn deblur_and_detect_tables_and_plot() {
     assert!(true_gain > 0.5, "{gain_line}");
     // The SPEC's B exactly (no map erosion), recorded with the results.
     let settings = dir.path().join("deblur.json");
-    let o = run(&[
-        "eval",
-        "--dataset",
-        ds.to_str().unwrap(),
-        "--methods",
-        "ml",
-        "--deblur",
+    deblur_eval(&[
         "--deblur-erosion",
         "0",
         "--json",
         settings.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&settings).unwrap()).unwrap();
     let erosion = v.pointer("/deblur/settings/map_erosion");
