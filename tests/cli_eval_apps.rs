@@ -47,6 +47,10 @@ fn deblur_and_detect_tables_and_plot() {
     deblur_eval(&[
         "--deblur-erosion",
         "0",
+        "--deblur-lambda",
+        "0.004",
+        "--deblur-passes",
+        "3",
         "--json",
         settings.to_str().unwrap(),
     ]);
@@ -54,6 +58,12 @@ fn deblur_and_detect_tables_and_plot() {
         serde_json::from_str(&std::fs::read_to_string(&settings).unwrap()).unwrap();
     let erosion = v.pointer("/deblur/settings/map_erosion");
     assert_eq!(erosion, Some(&serde_json::json!(0)), "{v}");
+    let passes = v.pointer("/deblur/settings/irls_passes");
+    assert_eq!(passes, Some(&serde_json::json!(3)), "{v}");
+    let lambda = v
+        .pointer("/deblur/settings/lambda")
+        .and_then(|l| l.as_f64());
+    assert!(lambda.is_some_and(|l| (l - 0.004).abs() < 1e-6), "{v}");
 
     let plot = dir.path().join("pr.png");
     let json = dir.path().join("detect.json");

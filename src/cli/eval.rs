@@ -66,6 +66,18 @@ pub struct Args {
     #[arg(long, value_name = "K", requires = "deblur",
           default_value_t = dme::apps::DeblurConfig::default().map_erosion)]
     deblur_erosion: usize,
+    /// With --deblur: weight λ of the gradient prior (the paper's 2e-3).
+    #[arg(long, value_name = "λ", requires = "deblur",
+          default_value_t = dme::apps::DeblurConfig::default().lambda)]
+    deblur_lambda: f32,
+    /// With --deblur: IRLS passes.
+    #[arg(long, value_name = "N", requires = "deblur",
+          default_value_t = dme::apps::DeblurConfig::default().irls_passes)]
+    deblur_passes: usize,
+    /// With --deblur: CG stops at this residual relative to ‖Bᵀy‖.
+    #[arg(long, value_name = "TOL", requires = "deblur",
+          default_value_t = dme::apps::DeblurConfig::default().cg_tolerance)]
+    deblur_cg_tolerance: f32,
     /// Blur-detection evaluation instead (paper Tables 11-12): best-β accuracy and area under
     /// the precision-recall curve per method. Ground truth: the dataset's maps (r > 1.5 px =
     /// defocused) or --masks.
@@ -169,6 +181,9 @@ fn run_applications(
                 include_true_map: true,
                 deblur: dme::apps::DeblurConfig {
                     map_erosion: args.deblur_erosion,
+                    lambda: args.deblur_lambda,
+                    irls_passes: args.deblur_passes,
+                    cg_tolerance: args.deblur_cg_tolerance,
                     ..Default::default()
                 },
             };
