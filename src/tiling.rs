@@ -15,6 +15,7 @@
 //!   gradient, so on tiled images the edge maps are those of each tile plus its margin.
 //!
 //! Images up to [`TILE_ABOVE_PIXELS`] are never tiled (their results are exact).
+//! Deblurring uses the same tiles (`crate::apps::deblur_planes_tiled`), with its own margin.
 
 use crate::plane::Plane;
 

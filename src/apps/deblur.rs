@@ -7,6 +7,7 @@
 //! stationary point of eq. 7 itself (the SPEC gives the weights, not the scaling).
 //! The colour channels share B, so they are solved as one block-diagonal system: one CG whose
 //! vectors hold all channels of a pixel together, and one pass over the kernels per product.
+//! Photographs over 2.4 MP are solved in overlapping tiles, so memory is that of one tile.
 //!
 //! Departure from SPEC §7 (`map_erosion`, default 3; 0 is the SPEC's B exactly): B is built
 //! from the map's local minimum over a (2k+1)² window, not from the map itself. Deconvolution
@@ -25,6 +26,7 @@ use crate::blur::{check_map_size, SpatialBlur};
 use crate::error::{DmeError, Result};
 use crate::imageio::ColorImage;
 use crate::plane::Plane;
+use crate::tiling::{tiles, TILE_ABOVE_PIXELS, TILE_CORE};
 
 /// Settings of the deconvolution; the defaults are the paper's (λ, α) and SPEC §7's solver.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -103,13 +105,67 @@ pub fn deblur_image(
     ))
 }
 
-/// Deblur 1 to 4 planes of one image together (they share the blur of `map`).
+/// Deblur 1 to 4 planes of one image together (they share the blur of `map`). Photographs over
+/// [`TILE_ABOVE_PIXELS`] are solved tile by tile (see [`deblur_planes_tiled`]).
 pub fn deblur_planes(
     channels: &[Plane],
     map: &Plane,
     cfg: &DeblurConfig,
 ) -> Result<(Vec<Plane>, DeblurStats)> {
-    cfg.validate()?;
+    check_planes(channels, map)?;
+    if map.len() > TILE_ABOVE_PIXELS {
+        deblur_planes_tiled(channels, map, cfg, TILE_CORE, DEBLUR_TILE_MARGIN)
+    } else {
+        deblur_whole(channels, map, cfg)
+    }
+}
+
+/// Margin solved around every tile's core and discarded. A pixel's solution depends on its
+/// neighbourhood only through B (radius ≤ 6 px for our maps) and the gradient prior, and the
+/// few CG iterations per pass keep that reach short: with 64 px the cores differ from the
+/// whole-image solution by well under one 8-bit level (tested below).
+pub const DEBLUR_TILE_MARGIN: usize = 64;
+
+/// Deblur in overlapping tiles of `core`² plus `margin` on every side, one after the other, so
+/// that memory is that of one tile (a 24-megapixel RGB photograph solved whole needs over 5 GB).
+/// Each tile is an independent problem on its crop of the image and of the map; its margin is
+/// thrown away. The stats hold, per IRLS pass, the most CG iterations any tile needed.
+pub fn deblur_planes_tiled(
+    channels: &[Plane],
+    map: &Plane,
+    cfg: &DeblurConfig,
+    core: usize,
+    margin: usize,
+) -> Result<(Vec<Plane>, DeblurStats)> {
+    check_planes(channels, map)?;
+    let mut out: Vec<Plane> = channels
+        .iter()
+        .map(|c| Plane::new(c.width, c.height))
+        .collect();
+    let mut stats = DeblurStats::default();
+    for t in tiles(map.width, map.height, core, margin) {
+        let crop = |p: &Plane| p.crop(t.outer_x, t.outer_y, t.outer_w, t.outer_h);
+        let tile_channels: Vec<Plane> = channels.iter().map(crop).collect();
+        let (solved, tile_stats) = deblur_whole(&tile_channels, &crop(map), cfg)?;
+        for (dst, src) in out.iter_mut().zip(&solved) {
+            let inner = src.crop(
+                t.core_x - t.outer_x,
+                t.core_y - t.outer_y,
+                t.core_w,
+                t.core_h,
+            );
+            dst.paste(&inner, t.core_x, t.core_y);
+        }
+        let its = &mut stats.cg_iterations;
+        its.resize(its.len().max(tile_stats.cg_iterations.len()), 0);
+        for (a, &b) in its.iter_mut().zip(&tile_stats.cg_iterations) {
+            *a = (*a).max(b);
+        }
+    }
+    Ok((out, stats))
+}
+
+fn check_planes(channels: &[Plane], map: &Plane) -> Result<()> {
     let first = channels
         .first()
         .ok_or_else(|| DmeError::Other("deblurring needs at least one channel".into()))?;
@@ -118,7 +174,16 @@ pub fn deblur_planes(
             "deblurring takes 1 to 4 channels of one size".into(),
         ));
     }
-    check_map_size(map, first)?;
+    check_map_size(map, first)
+}
+
+/// One problem over the whole of `channels` (checked by the caller).
+fn deblur_whole(
+    channels: &[Plane],
+    map: &Plane,
+    cfg: &DeblurConfig,
+) -> Result<(Vec<Plane>, DeblurStats)> {
+    cfg.validate()?;
     let blur = SpatialBlur::new(&local_minimum(map, cfg.map_erosion))?;
     if channels.len() == 1 {
         solve_lanes::<1>(&blur, channels, cfg)
@@ -463,6 +528,54 @@ mod tests {
         assert!(
             eroded > plain + 1.0,
             "PSNR with the map as given {plain:.2} dB, eroded by 3: {eroded:.2} dB"
+        );
+    }
+
+    #[test]
+    fn tiles_with_the_margin_match_the_whole_image_solve() {
+        // Three colour channels over a map with in-focus bands and a ramp up to 6 px.
+        let (w, h) = (230, 170);
+        let sharp = test_image(w, h);
+        let map = Plane::from_fn(w, h, |x, y| {
+            if (x + y) % 150 < 60 {
+                0.5
+            } else {
+                1.0 + 5.0 * x as f32 / w as f32
+            }
+        });
+        let blur = SpatialBlur::new(&map).unwrap();
+        let chans: Vec<Plane> = (0..3)
+            .map(|c| blur.blur(&sharp.map(|v| v * (0.6 + 0.2 * c as f32))))
+            .collect();
+        let compare = |cfg: &DeblurConfig, margin: usize| {
+            let (whole, _) = deblur_whole(&chans, &map, cfg).unwrap();
+            let (tiled, stats) = deblur_planes_tiled(&chans, &map, cfg, 80, margin).unwrap();
+            assert_eq!(stats.cg_iterations.len(), cfg.irls_passes);
+            let worst = whole
+                .iter()
+                .zip(&tiled)
+                .flat_map(|(a, b)| a.data.iter().zip(&b.data).map(|(p, q)| (p - q).abs()))
+                .fold(0.0f32, f32::max);
+            (worst, psnr(&tiled, &whole))
+        };
+        // Solved to convergence, a core does not see past the margin: the problem is local.
+        let converged = DeblurConfig {
+            cg_tolerance: 1e-6,
+            cg_max_iterations: 2000,
+            ..DeblurConfig::default()
+        };
+        let (worst, _) = compare(&converged, DEBLUR_TILE_MARGIN);
+        assert!(worst < 0.5 / 255.0, "largest difference {worst}");
+        // With the default tolerance CG stops on each problem's own residual, so tiles and the
+        // whole image differ by a little everywhere, far below what deblurring changes; without
+        // a margin the tile borders show.
+        let cfg = DeblurConfig::default();
+        let (_, with_margin) = compare(&cfg, DEBLUR_TILE_MARGIN);
+        let (_, without) = compare(&cfg, 0);
+        assert!(with_margin > 50.0, "tiled vs whole {with_margin:.1} dB");
+        assert!(
+            without + 10.0 < with_margin,
+            "{without:.1} vs {with_margin:.1} dB"
         );
     }
 }

@@ -10,7 +10,7 @@ pub mod metrics;
 pub mod plot;
 
 pub use crate::blur::SpatialBlur;
-pub use deblur::{deblur_image, deblur_planes, DeblurConfig, DeblurStats};
+pub use deblur::{deblur_image, deblur_planes, deblur_planes_tiled, DeblurConfig, DeblurStats};
 pub use detect::{detection_mask, threshold, truth_mask_from_map};
 pub use evaluation::{
     deblur_evaluation, detect_evaluation, DeblurEvalOptions, DeblurReport, DetectEvalOptions,
