@@ -120,10 +120,11 @@ pub fn deblur_planes(
     }
 }
 
-/// Margin solved around every tile's core and discarded. A pixel's solution depends on its
-/// neighbourhood only through B (radius ≤ 6 px for our maps) and the gradient prior, and the
-/// few CG iterations per pass keep that reach short: with 64 px the cores differ from the
-/// whole-image solution by well under one 8-bit level (tested below).
+/// Margin solved around every tile's core and discarded. B reaches ≤ 6 px for our maps and the
+/// prior couples only neighbours, so the solution is local: solved to convergence, the cores
+/// differ from the whole-image solution by under half an 8-bit level. At the default CG
+/// tolerance each problem stops on its own residual, so tiles and the whole image differ a
+/// little everywhere (57 dB PSNR in the test below).
 pub const DEBLUR_TILE_MARGIN: usize = 64;
 
 /// Deblur in overlapping tiles of `core`² plus `margin` on every side, one after the other, so
