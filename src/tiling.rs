@@ -40,6 +40,24 @@ pub struct Tile {
     pub core_h: usize,
 }
 
+impl Tile {
+    /// The tile's outer rectangle of a whole-image plane.
+    pub fn outer_of(&self, plane: &Plane) -> Plane {
+        plane.crop(self.outer_x, self.outer_y, self.outer_w, self.outer_h)
+    }
+
+    /// Copy the core of `result` (a plane of the outer rectangle's size) into `whole`.
+    pub fn paste_core(&self, result: &Plane, whole: &mut Plane) {
+        let inner = result.crop(
+            self.core_x - self.outer_x,
+            self.core_y - self.outer_y,
+            self.core_w,
+            self.core_h,
+        );
+        whole.paste(&inner, self.core_x, self.core_y);
+    }
+}
+
 /// Tiles covering a `width × height` image: cores partition it, each outer rectangle is the
 /// core grown by `margin` on every side (clipped to the image).
 pub fn tiles(width: usize, height: usize, core: usize, margin: usize) -> Vec<Tile> {
@@ -78,15 +96,8 @@ pub fn estimate_tiled<E>(
 ) -> Result<Plane, E> {
     let mut map = Plane::new(image.width, image.height);
     for t in tiles(image.width, image.height, core, margin) {
-        let crop = image.crop(t.outer_x, t.outer_y, t.outer_w, t.outer_h);
-        let tile_map = estimate(&crop)?;
-        let inner = tile_map.crop(
-            t.core_x - t.outer_x,
-            t.core_y - t.outer_y,
-            t.core_w,
-            t.core_h,
-        );
-        map.paste(&inner, t.core_x, t.core_y);
+        let tile_map = estimate(&t.outer_of(image))?;
+        t.paste_core(&tile_map, &mut map);
     }
     Ok(map)
 }

@@ -145,17 +145,10 @@ pub fn deblur_planes_tiled(
         .collect();
     let mut stats = DeblurStats::default();
     for t in tiles(map.width, map.height, core, margin) {
-        let crop = |p: &Plane| p.crop(t.outer_x, t.outer_y, t.outer_w, t.outer_h);
-        let tile_channels: Vec<Plane> = channels.iter().map(crop).collect();
-        let (solved, tile_stats) = deblur_whole(&tile_channels, &crop(map), cfg)?;
-        for (dst, src) in out.iter_mut().zip(&solved) {
-            let inner = src.crop(
-                t.core_x - t.outer_x,
-                t.core_y - t.outer_y,
-                t.core_w,
-                t.core_h,
-            );
-            dst.paste(&inner, t.core_x, t.core_y);
+        let tile_channels: Vec<Plane> = channels.iter().map(|c| t.outer_of(c)).collect();
+        let (solved, tile_stats) = deblur_whole(&tile_channels, &t.outer_of(map), cfg)?;
+        for (whole, result) in out.iter_mut().zip(&solved) {
+            t.paste_core(result, whole);
         }
         let its = &mut stats.cg_iterations;
         its.resize(its.len().max(tile_stats.cg_iterations.len()), 0);
