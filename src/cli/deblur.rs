@@ -20,13 +20,13 @@ pub struct Args {
     #[arg(short, long)]
     output: PathBuf,
     /// Weight λ of the gradient prior.
-    #[arg(long, default_value_t = 2e-3)]
+    #[arg(long, default_value_t = DeblurConfig::default().lambda)]
     lambda: f32,
     /// Exponent α of the hyper-Laplacian prior.
-    #[arg(long, default_value_t = 0.8)]
+    #[arg(long, default_value_t = DeblurConfig::default().alpha)]
     alpha: f32,
     /// IRLS passes.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = DeblurConfig::default().irls_passes)]
     passes: usize,
     /// CG stops at this residual relative to ‖Bᵀy‖ (or after --cg-iterations).
     #[arg(long, default_value_t = DeblurConfig::default().cg_tolerance)]
