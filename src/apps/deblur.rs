@@ -114,7 +114,7 @@ pub fn deblur_planes(
 ) -> Result<(Vec<Plane>, DeblurStats)> {
     check_planes(channels, map)?;
     if map.len() > TILE_ABOVE_PIXELS {
-        deblur_planes_tiled(channels, map, cfg, TILE_CORE, DEBLUR_TILE_MARGIN)
+        solve_tiles(channels, map, cfg, TILE_CORE, DEBLUR_TILE_MARGIN)
     } else {
         deblur_whole(channels, map, cfg)
     }
@@ -139,6 +139,17 @@ pub fn deblur_planes_tiled(
     margin: usize,
 ) -> Result<(Vec<Plane>, DeblurStats)> {
     check_planes(channels, map)?;
+    solve_tiles(channels, map, cfg, core, margin)
+}
+
+/// [`deblur_planes_tiled`] on planes already checked.
+fn solve_tiles(
+    channels: &[Plane],
+    map: &Plane,
+    cfg: &DeblurConfig,
+    core: usize,
+    margin: usize,
+) -> Result<(Vec<Plane>, DeblurStats)> {
     let mut out: Vec<Plane> = channels
         .iter()
         .map(|c| Plane::new(c.width, c.height))
