@@ -240,6 +240,18 @@ fn eval_prints_tables_and_writes_json() {
     assert_eq!(v["likelihood"]["window"], 21);
     let mae = v["summary"][0]["mae_mean"].as_f64().unwrap();
     assert!(mae.is_finite() && mae >= 0.0);
+    // The per-true-radius bins partition the pixels: their shares sum to 1 and, the images
+    // being of one size, their share-weighted MAE is the mean per-image MAE.
+    assert!(out.contains("Error by true radius"), "{out}");
+    let bins = v["by_radius"].as_array().unwrap();
+    assert!(!bins.is_empty());
+    let share: f64 = bins.iter().map(|b| b["share"].as_f64().unwrap()).sum();
+    assert!((share - 1.0).abs() < 1e-9, "{share}");
+    let pooled: f64 = bins
+        .iter()
+        .map(|b| b["share"].as_f64().unwrap() * b["mae"][0].as_f64().unwrap())
+        .sum();
+    assert!((pooled - mae).abs() < 1e-6, "{pooled} vs {mae}");
 }
 
 #[test]

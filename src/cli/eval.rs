@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use dme::dataset::Dataset;
-use dme::eval::{evaluate, kind_table, per_image_table, summary_table, EvalReport, Models};
+use dme::eval::{
+    evaluate, kind_table, per_image_table, radius_table, summary_table, EvalReport, Models,
+};
 use dme::rtf::Model;
 use dme::{EstimateOptions, Method};
 
@@ -325,6 +327,11 @@ fn print_report(label: &str, report: &EvalReport, summary_only: bool) {
     if report.by_kind.len() > 1 {
         println!();
         print!("{}", kind_table(report));
+    }
+    if !report.by_radius.is_empty() {
+        println!();
+        println!("Error by true radius, MAE/bias (estimate − truth), pixels pooled:");
+        print!("{}", radius_table(report));
     }
     println!();
     print!("{}", summary_table(report));

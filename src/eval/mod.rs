@@ -4,8 +4,8 @@ pub mod metrics;
 pub mod runner;
 pub mod table;
 
-pub use metrics::{map_errors, mean_std, MapErrors};
+pub use metrics::{map_errors, mean_std, radius_bins, MapErrors, RadiusBins, RADIUS_BIN_EDGES};
 pub use runner::{
-    evaluate, EvalReport, ImageResult, KindSummary, MethodRun, MethodSummary, Models,
+    evaluate, EvalReport, ImageResult, KindSummary, MethodRun, MethodSummary, Models, RadiusSummary,
 };
-pub use table::{kind_table, per_image_table, summary_table};
+pub use table::{kind_table, per_image_table, radius_table, summary_table};

@@ -6,7 +6,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::metrics::{map_errors, mean_std};
+use super::metrics::{map_errors, mean_std, radius_bins, RadiusBins};
 use crate::dataset::{Dataset, Entry};
 use crate::error::{DmeError, Result};
 use crate::pipeline::{estimate, EstimateOptions, Method};
@@ -43,6 +43,9 @@ pub struct MethodRun {
     pub mse: f64,
     /// Wall-clock seconds of `estimate` (image loading excluded).
     pub seconds: f64,
+    /// Error sums per true-radius bin (pooled into [`EvalReport::by_radius`]).
+    #[serde(skip)]
+    pub by_radius: RadiusBins,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -80,6 +83,50 @@ pub struct EvalReport {
     pub summary: Vec<MethodSummary>,
     /// Mean errors per image kind (uniform, piecewise, …), kinds in first-seen order.
     pub by_kind: Vec<KindSummary>,
+    /// Errors per bin of the true radius, pooled over every pixel of the split.
+    pub by_radius: Vec<RadiusSummary>,
+}
+
+/// Pixel-pooled errors of every method on the pixels whose true radius lies in one bin.
+#[derive(Clone, Debug, Serialize)]
+pub struct RadiusSummary {
+    /// The bin's range of true radii, e.g. "1–2".
+    pub bin: String,
+    /// Share of the split's pixels in the bin.
+    pub share: f64,
+    /// In the order of [`EvalReport::methods`]; NaN when the bin is empty.
+    pub mae: Vec<f64>,
+    /// Mean signed error, estimate − truth.
+    pub bias: Vec<f64>,
+    pub mse: Vec<f64>,
+}
+
+fn radius_summaries(images: &[ImageResult], methods: usize) -> Vec<RadiusSummary> {
+    let pooled: Vec<RadiusBins> = (0..methods)
+        .map(|j| {
+            let mut bins = RadiusBins::default();
+            for im in images {
+                bins.add(&im.runs[j].by_radius);
+            }
+            bins
+        })
+        .collect();
+    let Some(first) = pooled.first().filter(|b| !b.pixels.is_empty()) else {
+        return Vec::new();
+    };
+    (0..first.pixels.len())
+        .filter(|&k| first.pixels[k] > 0)
+        .map(|k| {
+            let stats: Vec<_> = pooled.iter().map(|b| b.stats(k)).collect();
+            RadiusSummary {
+                bin: RadiusBins::label(k),
+                share: stats[0].0,
+                mae: stats.iter().map(|s| s.1).collect(),
+                bias: stats.iter().map(|s| s.2).collect(),
+                mse: stats.iter().map(|s| s.3).collect(),
+            }
+        })
+        .collect()
 }
 
 /// Mean MAE and MSE of every method over the images of one kind.
@@ -196,6 +243,7 @@ pub fn evaluate(
         methods: methods.to_vec(),
         likelihood: options.likelihood.clone(),
         by_kind: kind_summaries(&images, methods.len()),
+        by_radius: radius_summaries(&images, methods.len()),
         images,
         summary,
     })
@@ -235,6 +283,7 @@ fn evaluate_image(
                 mae: err.mae,
                 mse: err.mse,
                 seconds,
+                by_radius: radius_bins(&map, &truth),
             })
         })
         .collect::<Result<_>>()?;

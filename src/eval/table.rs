@@ -65,6 +65,28 @@ pub fn kind_table(report: &EvalReport) -> String {
     markdown(&header, &rows)
 }
 
+/// Rows = bins of the true radius (with their share of the pixels), columns = methods, cells
+/// "MAE/bias" pooled over the bin's pixels: where each method errs, and which way.
+pub fn radius_table(report: &EvalReport) -> String {
+    let mut header = vec!["True r (pixels)".to_string()];
+    header.extend(report.methods.iter().map(|m| m.paper_name().to_string()));
+    let rows: Vec<Vec<String>> = report
+        .by_radius
+        .iter()
+        .map(|b| {
+            let mut row = vec![format!("{} ({:.0} %)", b.bin, 100.0 * b.share)];
+            row.extend(
+                b.mae
+                    .iter()
+                    .zip(&b.bias)
+                    .map(|(m, d)| format!("{m:.3}/{d:+.3}")),
+            );
+            row
+        })
+        .collect();
+    markdown(&header, &rows)
+}
+
 /// A Markdown table with padded columns (readable as plain text too).
 fn markdown(header: &[String], rows: &[Vec<String>]) -> String {
     let cols = header.len();
@@ -94,7 +116,7 @@ fn markdown(header: &[String], rows: &[Vec<String>]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::runner::{ImageResult, KindSummary, MethodRun, MethodSummary};
+    use crate::eval::runner::{ImageResult, KindSummary, MethodRun, MethodSummary, RadiusSummary};
     use crate::Method;
 
     #[test]
@@ -104,6 +126,7 @@ mod tests {
             mae,
             mse,
             seconds: 0.5,
+            by_radius: Default::default(),
         };
         let report = EvalReport {
             dataset: "d".into(),
@@ -132,6 +155,13 @@ mod tests {
                 mae_mean: vec![0.4414, 0.3],
                 mse_mean: vec![0.2761, 0.2],
             }],
+            by_radius: vec![RadiusSummary {
+                bin: "< 1".into(),
+                share: 0.25,
+                mae: vec![0.4, 0.35],
+                bias: vec![0.4, -0.05],
+                mse: vec![0.2, 0.15],
+            }],
         };
         let t = per_image_table(&report);
         assert!(t.contains("ML_1ori") && t.contains("ML_2oris"));
@@ -142,6 +172,11 @@ mod tests {
         assert_eq!(t.lines().count(), 3);
         let s = summary_table(&report);
         assert!(s.contains("| ML_2oris | 0.300    | 0.000"), "{s}");
+        let r = radius_table(&report);
+        assert!(
+            r.contains("| < 1 (25 %)      | 0.400/+0.400 | 0.350/-0.050 |"),
+            "{r}"
+        );
         let k = kind_table(&report);
         assert!(
             k.contains("| uniform (1) | 0.441/0.276 | 0.300/0.200"),
