@@ -129,6 +129,33 @@ fn manifest_has_kinds_splits_and_noise() {
 }
 
 #[test]
+fn layered_kind_joins_the_paper_kinds_in_equal_numbers_and_repeats() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    for dir in [&a, &b] {
+        let args = ["--count", "8", "--size", "48", "--test", "4", "--layered"];
+        let o = synth(dir, &args);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    assert_eq!(tree(&a), tree(&b), "same seed, different layered set");
+    let ds = dme::dataset::Dataset::open(&a).unwrap();
+    let m = &ds.manifest;
+    assert_eq!(m.generator["layered"], true);
+    for kind in ["uniform", "piecewise", "gradual", "layered"] {
+        let of_kind: Vec<_> = m.entries.iter().filter(|e| e.kind == kind).collect();
+        assert_eq!(of_kind.len(), 2, "{kind}");
+        assert_eq!(of_kind.iter().filter(|e| e.split == "test").count(), 1);
+    }
+    for e in m.entries.iter().filter(|e| e.kind == "layered") {
+        let gt = ds.ground_truth(e).unwrap();
+        let (lo, hi) = gt.min_max();
+        assert!(lo >= 0.5 && hi <= 6.0, "{lo} {hi}");
+        let img = dme::imageio::load_luminance(&ds.image_path(e)).unwrap();
+        assert_eq!((img.width, img.height), (48, 48));
+    }
+}
+
+#[test]
 fn synth_from_a_source_folder_and_screening() {
     let tmp = tempfile::tempdir().unwrap();
     let root = tmp.path().join("src");

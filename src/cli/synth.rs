@@ -46,6 +46,11 @@ pub struct Args {
     /// as in photographs with a subject in focus (0 = radii uniform on [0.5, 6]; at most 0.5).
     #[arg(long, default_value_t = 0.0)]
     in_focus: f32,
+    /// Add a fourth kind, in equal numbers with the paper's three: a foreground object cut
+    /// from one crop in front of a background from another, each at its own depth, rendered
+    /// with occlusion like the RGB-D set (so depth edges are object outlines).
+    #[arg(long)]
+    layered: bool,
     /// Folder of sharp photographs (searched recursively for PNG/JPEG/TIFF); crops are screened
     /// for sharpness. Default: procedural dead-leaves images.
     #[arg(long)]
@@ -99,6 +104,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         size: args.size,
         noise_sigma: args.noise,
         in_focus: args.in_focus,
+        layered: args.layered,
         sources: args.sources.clone(),
         ..SynthOptions::default()
     };

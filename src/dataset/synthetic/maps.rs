@@ -18,10 +18,21 @@ pub enum MapKind {
     Piecewise,
     /// A linear ramp or a smooth low-frequency field.
     Gradual,
+    /// A foreground object in front of a background, rendered with occlusion (not a map kind
+    /// of the paper; `dme synth --layered`, see [`super::layered`]).
+    Layered,
 }
 
 impl MapKind {
+    /// The paper's three kinds.
     pub const ALL: [MapKind; 3] = [MapKind::Uniform, MapKind::Piecewise, MapKind::Gradual];
+    /// The paper's three and the layered kind.
+    pub const WITH_LAYERED: [MapKind; 4] = [
+        MapKind::Uniform,
+        MapKind::Piecewise,
+        MapKind::Gradual,
+        MapKind::Layered,
+    ];
 
     /// The manifest's `kind` string.
     pub fn name(self) -> &'static str {
@@ -29,6 +40,7 @@ impl MapKind {
             MapKind::Uniform => "uniform",
             MapKind::Piecewise => "piecewise",
             MapKind::Gradual => "gradual",
+            MapKind::Layered => "layered",
         }
     }
 }
@@ -68,6 +80,8 @@ pub fn random_map(kind: MapKind, size: usize, in_focus: f32, rng: &mut impl Rng)
                 smooth_field(size, &draw, rng)
             }
         }
+        // Its map is the render's, not drawn first (`make_sample`).
+        MapKind::Layered => unreachable!("layered maps come from the layered render"),
     };
     map.map(|r| quantise_radius(r.max(floor)) as f32)
 }

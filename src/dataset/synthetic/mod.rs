@@ -1,6 +1,7 @@
 //! Synthetic dataset generator (SPEC §6, paper §4.1): sharp grey crops (photographs screened
 //! for sharpness, or procedural dead leaves), a ground-truth defocus map of one of three kinds,
 //! a per-pixel gather disk blur ([`crate::blur`]), optional white noise; written as a [`Dataset`] folder.
+//! Optionally a fourth kind, [`layered`]: two crops at two depths rendered with occlusion.
 //!
 //! Layout written: `manifest.json`, `images/<id>.png` (blurred input, 16-bit grey PNG),
 //! `gt/<id>.exr` (radius map, the quantised radii the blur used), `sharp/<id>.png` (the
@@ -10,6 +11,7 @@
 //! [`Dataset`]: crate::dataset::Dataset
 
 pub mod deadleaves;
+pub mod layered;
 pub mod maps;
 pub mod sources;
 
@@ -43,6 +45,9 @@ pub struct SynthOptions {
     /// Share of the radius draws inside the depth of field, clamped to 0.5 px (see
     /// [`random_map`]; 0 = radii uniform on [0.5, 6]).
     pub in_focus: f32,
+    /// Add the layered kind (occluding foreground objects) to the paper's three, in equal
+    /// numbers (see [`layered`]).
+    pub layered: bool,
     /// Folder of sharp photographs; `None` = procedural dead leaves.
     pub sources: Option<PathBuf>,
     pub screen: ScreenConfig,
@@ -58,6 +63,7 @@ impl Default for SynthOptions {
             size: 239,
             noise_sigma: 0.0,
             in_focus: 0.0,
+            layered: false,
             sources: None,
             screen: ScreenConfig::default(),
             dead_leaves: DeadLeavesConfig::default(),
@@ -70,19 +76,20 @@ pub fn test_count_for(count: usize, test_fraction: f64) -> usize {
     ((count as f64 * test_fraction.clamp(0.0, 1.0)).round() as usize).min(count)
 }
 
-/// Kind and split of every image: kinds cycle uniform, piecewise, gradual (equal numbers, ±1);
-/// the test images are spread over the kinds in proportion (largest remainder), and within a
-/// kind they are its last images.
-pub fn plan(count: usize, test_count: usize) -> Vec<(MapKind, &'static str)> {
-    let kinds: Vec<MapKind> = (0..count).map(|i| MapKind::ALL[i % 3]).collect();
-    let per_kind: Vec<usize> = (0..3)
-        .map(|k| kinds.iter().filter(|&&m| m == MapKind::ALL[k]).count())
+/// Kind and split of every image: kinds cycle through `kinds` (equal numbers, ±1); the test
+/// images are spread over the kinds in proportion (largest remainder), and within a kind they
+/// are its last images.
+pub fn plan(count: usize, test_count: usize, kinds: &[MapKind]) -> Vec<(MapKind, &'static str)> {
+    let n = kinds.len();
+    let per_image: Vec<MapKind> = (0..count).map(|i| kinds[i % n]).collect();
+    let per_kind: Vec<usize> = (0..n)
+        .map(|k| per_image.iter().filter(|&&m| m == kinds[k]).count())
         .collect();
     let mut test: Vec<usize> = per_kind
         .iter()
-        .map(|&n| n * test_count / count.max(1))
+        .map(|&c| c * test_count / count.max(1))
         .collect();
-    let mut order: Vec<usize> = (0..3).collect();
+    let mut order: Vec<usize> = (0..n).collect();
     // Largest remainder first; ties go to the earlier kind.
     order.sort_by_key(|&k| std::cmp::Reverse((per_kind[k] * test_count) % count.max(1)));
     let mut left = test_count - test.iter().sum::<usize>();
@@ -95,12 +102,12 @@ pub fn plan(count: usize, test_count: usize) -> Vec<(MapKind, &'static str)> {
             left -= 1;
         }
     }
-    let mut seen = [0usize; 3];
-    kinds
+    let mut seen = vec![0usize; n];
+    per_image
         .into_iter()
         .enumerate()
         .map(|(i, kind)| {
-            let k = i % 3;
+            let k = i % n;
             seen[k] += 1;
             let split = if seen[k] > per_kind[k] - test[k] {
                 "test"
@@ -110,6 +117,15 @@ pub fn plan(count: usize, test_count: usize) -> Vec<(MapKind, &'static str)> {
             (kind, split)
         })
         .collect()
+}
+
+/// The kinds a set of `opts` cycles through.
+pub fn kinds_of(opts: &SynthOptions) -> &'static [MapKind] {
+    if opts.layered {
+        &MapKind::WITH_LAYERED
+    } else {
+        &MapKind::ALL
+    }
 }
 
 /// One generated sample, before it is written.
@@ -136,21 +152,41 @@ pub fn make_sample(
     sources: Option<&SharpSources>,
 ) -> Result<Sample> {
     let mut rng = image_rng(opts.seed, index);
-    let (sharp, origin) = match sources {
-        Some(src) => {
-            let (crop, path, (x, y)) = src.random_crop(opts.size, &opts.screen, &mut rng)?;
-            let rel = path.strip_prefix(&src.dir).unwrap_or(path);
-            (crop, format!("{}@{x},{y}", rel.display()))
-        }
-        None => (
-            dead_leaves(opts.size, &opts.dead_leaves, &mut rng),
-            "dead-leaves".to_string(),
-        ),
+    // The layered kind renders a margin around the image and crops it away.
+    let side = if kind == MapKind::Layered {
+        opts.size + 2 * layered::LAYER_MARGIN
+    } else {
+        opts.size
     };
-    // Quantise the source as the PNG will store it, so sharp/<id>.png is exactly the blur input.
-    let sharp = sharp.map(|v| (v.clamp(0.0, 1.0) * 65535.0).round() / 65535.0);
-    let truth = random_map(kind, opts.size, opts.in_focus, &mut rng);
-    let mut blurred = gather_blur(&sharp, &truth)?;
+    let source = |rng: &mut ChaCha8Rng| -> Result<(Plane, String)> {
+        let (crop, origin) = match sources {
+            Some(src) => {
+                let (crop, path, (x, y)) = src.random_crop(side, &opts.screen, rng)?;
+                let rel = path.strip_prefix(&src.dir).unwrap_or(path);
+                (crop, format!("{}@{x},{y}", rel.display()))
+            }
+            None => (
+                dead_leaves(side, &opts.dead_leaves, rng),
+                "dead-leaves".to_string(),
+            ),
+        };
+        // Quantise the source as the PNG will store it, so sharp/<id>.png is exactly the
+        // blur input.
+        Ok((
+            crop.map(|v| (v.clamp(0.0, 1.0) * 65535.0).round() / 65535.0),
+            origin,
+        ))
+    };
+    let (sharp, mut origin) = source(&mut rng)?;
+    let (sharp, mut blurred, truth) = if kind == MapKind::Layered {
+        let (foreground, front) = source(&mut rng)?;
+        origin = format!("{origin} behind {front}");
+        layered::render(&layered::compose(sharp, &foreground, &mut rng), opts.size)?
+    } else {
+        let truth = random_map(kind, opts.size, opts.in_focus, &mut rng);
+        let blurred = gather_blur(&sharp, &truth)?;
+        (sharp, blurred, truth)
+    };
     if opts.noise_sigma > 0.0 {
         let normal = Normal::new(0.0f32, opts.noise_sigma)
             .map_err(|e| DmeError::Config(format!("noise sigma {}: {e}", opts.noise_sigma)))?;
@@ -211,14 +247,21 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
     let sources = opts
         .sources
         .as_deref()
-        .map(|d| SharpSources::load(d, opts.size))
+        .map(|d| {
+            let margin = if opts.layered {
+                2 * layered::LAYER_MARGIN
+            } else {
+                0
+            };
+            SharpSources::load(d, opts.size + margin)
+        })
         .transpose()?;
     for sub in ["", "images", "gt", "sharp"] {
         create_dir(&out.join(sub))?;
     }
     let digits = (opts.count.max(1) as f64).log10().floor() as usize + 1;
     let digits = digits.max(4);
-    let plan = plan(opts.count, opts.test_count);
+    let plan = plan(opts.count, opts.test_count, kinds_of(opts));
     let bar = progress_bar(progress, opts.count as u64, "synth");
     let entries: Vec<Entry> = plan
         .par_iter()
@@ -261,6 +304,7 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
             "size": opts.size,
             "noise_sigma": tidy(opts.noise_sigma),
             "in_focus": tidy(opts.in_focus),
+            "layered": opts.layered,
             "sources": source_name,
             "sources_too_small": sources.as_ref().map(|s| s.too_small),
             "r_min": tidy(MIN_RADIUS as f32),
@@ -305,7 +349,7 @@ mod tests {
 
     #[test]
     fn plan_is_balanced_and_stratified() {
-        let p = plan(125, 25);
+        let p = plan(125, 25, &MapKind::ALL);
         let count = |k: MapKind, s: &str| p.iter().filter(|&&(m, t)| m == k && t == s).count();
         let tests: Vec<usize> = MapKind::ALL.iter().map(|&k| count(k, "test")).collect();
         assert_eq!(tests.iter().sum::<usize>(), 25);
@@ -316,9 +360,24 @@ mod tests {
             .collect();
         assert_eq!(totals, vec![42, 42, 41]);
         // Degenerate splits.
-        assert!(plan(6, 0).iter().all(|&(_, s)| s == "train"));
-        assert!(plan(6, 6).iter().all(|&(_, s)| s == "test"));
-        assert_eq!(plan(6, 3).iter().filter(|&&(_, s)| s == "test").count(), 3);
+        assert!(plan(6, 0, &MapKind::ALL).iter().all(|&(_, s)| s == "train"));
+        assert!(plan(6, 6, &MapKind::ALL).iter().all(|&(_, s)| s == "test"));
+        assert_eq!(
+            plan(6, 3, &MapKind::ALL)
+                .iter()
+                .filter(|&&(_, s)| s == "test")
+                .count(),
+            3
+        );
+        // With the layered kind: four kinds, 25 images each, 5 test images each.
+        let p = plan(100, 20, &MapKind::WITH_LAYERED);
+        for kind in MapKind::WITH_LAYERED {
+            assert_eq!(p.iter().filter(|&&(k, _)| k == kind).count(), 25);
+            assert_eq!(
+                p.iter().filter(|&&(k, s)| k == kind && s == "test").count(),
+                5
+            );
+        }
     }
 
     #[test]
