@@ -73,9 +73,16 @@ pub fn load_image(path: &Path) -> Result<ColorImage> {
     limits.max_image_height = Some(MAX_SIDE);
     limits.max_alloc = Some(8 << 30);
     reader.limits(limits);
-    let img = reader
-        .decode()
-        .map_err(|e| DmeError::input(path, format!("cannot decode image: {e}")))?;
+    use image::ImageDecoder;
+    let cannot = |e: image::ImageError| DmeError::input(path, format!("cannot decode image: {e}"));
+    let mut decoder = reader.into_decoder().map_err(cannot)?;
+    // Cameras store portrait shots sideways with an EXIF orientation: apply it, so the map
+    // (and a deblurred image, written without EXIF) lies over the photograph as viewers show it.
+    let orientation = decoder
+        .orientation()
+        .unwrap_or(image::metadata::Orientation::NoTransforms);
+    let mut img = image::DynamicImage::from_decoder(decoder).map_err(cannot)?;
+    img.apply_orientation(orientation);
     let (w, h) = (img.width() as usize, img.height() as usize);
     if w == 0 || h == 0 {
         return Err(DmeError::input(
@@ -398,6 +405,39 @@ mod tests {
                 "group/other can read outputs: {mode:o}"
             );
         }
+    }
+
+    #[test]
+    fn exif_orientation_is_applied() {
+        use image::ImageEncoder;
+        // A 4×2 grey JPEG, bright on its left half, tagged "rotate 90° clockwise" (EXIF 6).
+        let (w, h) = (16u32, 8u32);
+        let pixels: Vec<u8> = (0..w * h)
+            .map(|i| if i % w < w / 2 { 230 } else { 20 })
+            .collect();
+        let exif: Vec<u8> = vec![
+            0x49, 0x49, 0x2A, 0x00, 0x08, 0x00, 0x00, 0x00, // TIFF header, IFD at 8
+            0x01, 0x00, // one entry
+            0x12, 0x01, 0x03, 0x00, 0x01, 0x00, 0x00, 0x00, 0x06, 0x00, 0x00,
+            0x00, // orientation 6
+            0x00, 0x00, 0x00, 0x00, // no next IFD
+        ];
+        let mut bytes = Vec::new();
+        let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, 95);
+        enc.set_exif_metadata(exif).unwrap();
+        enc.write_image(&pixels, w, h, image::ExtendedColorType::L8)
+            .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("portrait.jpg");
+        std::fs::write(&path, &bytes).unwrap();
+        let img = load_luminance(&path).unwrap();
+        // Rotated clockwise: 8 wide, 16 tall, the bright half now on top.
+        assert_eq!((img.width, img.height), (8, 16));
+        assert!(
+            img.get(4, 2) > 0.7 && img.get(4, 13) < 0.2,
+            "{:?}",
+            img.data
+        );
     }
 
     #[test]
