@@ -73,6 +73,35 @@ fn reads_grey_rgba_16_bit_jpeg_and_tiff() {
 }
 
 #[test]
+fn a_cmyk_tiff_reads_as_its_rgb() {
+    let dir = tempfile::tempdir().unwrap();
+    let rgb = textured_rgb(40, 40);
+    // K = 0 and C, M, Y the complements of R, G, B: the same colours as the RGB file.
+    let cmyk: Vec<u8> = rgb
+        .pixels()
+        .flat_map(|p| [255 - p.0[0], 255 - p.0[1], 255 - p.0[2], 0])
+        .collect();
+    let tif = dir.path().join("cmyk.tif");
+    let mut file = std::fs::File::create(&tif).unwrap();
+    tiff::encoder::TiffEncoder::new(&mut file)
+        .unwrap()
+        .write_image::<tiff::encoder::colortype::CMYK8>(40, 40, &cmyk)
+        .unwrap();
+    drop(file);
+    let png = dir.path().join("rgb.png");
+    rgb.save(&png).unwrap();
+    let (a, b) = (dir.path().join("cmyk.npy"), dir.path().join("rgb.npy"));
+    let o = estimate(&tif, &a, &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(estimate(&png, &b, &[]).status.success());
+    let (a, b) = (
+        dme::imageio::read_map(&a).unwrap(),
+        dme::imageio::read_map(&b).unwrap(),
+    );
+    assert_eq!(a.data, b.data);
+}
+
+#[test]
 fn grey_and_rgb_versions_of_an_image_give_the_same_map() {
     let dir = tempfile::tempdir().unwrap();
     let grey =
