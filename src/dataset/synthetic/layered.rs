@@ -108,23 +108,7 @@ pub fn render(scene: &LayeredScene, size: usize) -> Result<(Plane, Plane, Plane)
 /// A blob-shaped mask (1 = foreground): a sum of 4 low-frequency cosines (0.5–2 cycles across
 /// the frame) above its quantile for a random coverage in [0.2, 0.6].
 fn outline(side: usize, rng: &mut impl Rng) -> Plane {
-    let waves: Vec<(f32, f32, f32)> = (0..4)
-        .map(|_| {
-            let theta = rng.random_range(0.0..PI);
-            let f = 2.0 * PI * rng.random_range(0.5..2.0f32) / side as f32;
-            (
-                f * theta.cos(),
-                f * theta.sin(),
-                rng.random_range(0.0..2.0 * PI),
-            )
-        })
-        .collect();
-    let field = Plane::from_fn(side, side, |x, y| {
-        waves
-            .iter()
-            .map(|&(fx, fy, ph)| (fx * x as f32 + fy * y as f32 + ph).cos())
-            .sum()
-    });
+    let field = super::maps::cosine_field(side, 4, 0.5..2.0, rng);
     let coverage = rng.random_range(0.2..0.6f32);
     let mut sorted = field.data.clone();
     sorted.sort_by(|p, q| p.total_cmp(q));

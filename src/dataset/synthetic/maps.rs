@@ -177,11 +177,24 @@ fn ramp(size: usize, draw: &Draw, rng: &mut impl Rng) -> Plane {
 fn smooth_field(size: usize, draw: &Draw, rng: &mut impl Rng) -> Plane {
     let (a, b) = spread_pair(draw, rng);
     let (a, b) = (a.min(b), a.max(b));
-    let waves: Vec<(f32, f32, f32)> = (0..3)
+    let raw = cosine_field(size, 3, 0.25..1.25, rng);
+    let (mn, mx) = raw.min_max();
+    let span = (mx - mn).max(1e-6);
+    raw.map(|v| a + (b - a) * (v - mn) / span)
+}
+
+/// A sum of `waves` plane cosines, each of random direction, phase and frequency (`cycles`
+/// across the image): a smooth random field, for radius maps and for object outlines.
+pub(super) fn cosine_field(
+    size: usize,
+    waves: usize,
+    cycles: std::ops::Range<f32>,
+    rng: &mut impl Rng,
+) -> Plane {
+    let waves: Vec<(f32, f32, f32)> = (0..waves)
         .map(|_| {
             let theta = rng.random_range(0.0..PI);
-            let cycles = rng.random_range(0.25..1.25f32); // cycles across the image
-            let f = 2.0 * PI * cycles / size as f32;
+            let f = 2.0 * PI * rng.random_range(cycles.clone()) / size as f32;
             (
                 f * theta.cos(),
                 f * theta.sin(),
@@ -189,15 +202,12 @@ fn smooth_field(size: usize, draw: &Draw, rng: &mut impl Rng) -> Plane {
             )
         })
         .collect();
-    let raw = Plane::from_fn(size, size, |x, y| {
+    Plane::from_fn(size, size, |x, y| {
         waves
             .iter()
             .map(|&(fx, fy, ph)| (fx * x as f32 + fy * y as f32 + ph).cos())
             .sum()
-    });
-    let (mn, mx) = raw.min_max();
-    let span = (mx - mn).max(1e-6);
-    raw.map(|v| a + (b - a) * (v - mn) / span)
+    })
 }
 
 #[cfg(test)]
