@@ -42,7 +42,7 @@ pub const RADIUS_BIN_EDGES: [f32; 4] = [1.0, 2.0, 3.0, 4.5];
 
 /// Error sums of a map per bin of the true radius ([`RADIUS_BIN_EDGES`]): where a method errs,
 /// and in which direction (the signed sum gives its bias). Sums, so images pool by adding.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RadiusBins {
     pub pixels: Vec<u64>,
     pub abs_sum: Vec<f64>,
@@ -50,8 +50,9 @@ pub struct RadiusBins {
     pub sq_sum: Vec<f64>,
 }
 
-impl RadiusBins {
-    fn empty() -> RadiusBins {
+/// Every bin empty.
+impl Default for RadiusBins {
+    fn default() -> RadiusBins {
         let n = RADIUS_BIN_EDGES.len() + 1;
         RadiusBins {
             pixels: vec![0; n],
@@ -60,7 +61,9 @@ impl RadiusBins {
             sq_sum: vec![0.0; n],
         }
     }
+}
 
+impl RadiusBins {
     /// The bin of a true radius.
     pub fn bin_of(truth: f32) -> usize {
         RADIUS_BIN_EDGES
@@ -79,11 +82,8 @@ impl RadiusBins {
         }
     }
 
-    /// Add another image's sums (an empty `self` takes the other's bins).
+    /// Add another image's sums.
     pub fn add(&mut self, other: &RadiusBins) {
-        if self.pixels.is_empty() {
-            *self = RadiusBins::empty();
-        }
         for k in 0..self.pixels.len() {
             self.pixels[k] += other.pixels[k];
             self.abs_sum[k] += other.abs_sum[k];
@@ -108,7 +108,7 @@ impl RadiusBins {
 
 /// Per-true-radius error sums of `estimate` against `truth` (sizes already checked).
 pub fn radius_bins(estimate: &Plane, truth: &Plane) -> RadiusBins {
-    let mut bins = RadiusBins::empty();
+    let mut bins = RadiusBins::default();
     for (&e, &t) in estimate.data.iter().zip(&truth.data) {
         let k = RadiusBins::bin_of(t);
         let d = e as f64 - t as f64;

@@ -111,7 +111,7 @@ fn radius_summaries(images: &[ImageResult], methods: usize) -> Vec<RadiusSummary
             bins
         })
         .collect();
-    let Some(first) = pooled.first().filter(|b| !b.pixels.is_empty()) else {
+    let Some(first) = pooled.first() else {
         return Vec::new();
     };
     (0..first.pixels.len())
