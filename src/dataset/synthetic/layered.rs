@@ -7,7 +7,8 @@
 //! occlusion. In a photograph a depth edge is an object's outline: a strong, often sharp edge
 //! with the blurred background right behind it. `dme eval` shows the RTF reading such
 //! backgrounds too small on the realistic sets (true r ≥ 3: −0.65 px on the RGB-D renders,
-//! against −0.01 on the synthetic split).
+//! against −0.01 on the synthetic split). As second-stage training data it did not close that
+//! gap (README, "Where the errors are"); as a test kind it is the hardest for every method.
 
 use std::f32::consts::PI;
 
