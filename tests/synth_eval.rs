@@ -229,6 +229,16 @@ fn synth_bad_inputs_are_clear_errors() {
     assert_one_line_error(&o, "test images");
     let o = synth(&out, &["--count", "2", "--size", "32", "--in-focus", "0.7"]);
     assert_one_line_error(&o, "in-focus share");
+    // Options of the synthetic set are refused with --realistic, not silently ignored.
+    for extra in [
+        &["--layered"][..],
+        &["--in-focus", "0.2"],
+        &["--count", "5"],
+    ] {
+        let o = synth(&out, &[&["--realistic"][..], extra].concat());
+        assert!(!o.status.success());
+        assert!(stderr(&o).contains("cannot be used with"), "{}", stderr(&o));
+    }
 }
 
 fn tiny_set(dir: &Path) {

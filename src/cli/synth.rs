@@ -10,7 +10,8 @@ use dme::dataset::synthetic::{test_count_for, write_synthetic_set, SynthOptions}
 #[command(
     after_long_help = "Writes DIR/manifest.json, DIR/images/<id>.png (blurred, 16-bit grey), \
 DIR/gt/<id>.exr (radius map) and DIR/sharp/<id>.png (the unblurred crop). Maps are uniform, \
-piecewise uniform (2-4 regions) or gradual, in equal numbers; radii in [0.5, 6] on a 0.05 grid. \
+piecewise uniform (2-4 regions) or gradual, in equal numbers (with --layered, a fourth kind: \
+objects in front of a background, rendered with occlusion); radii in [0.5, 6] on a 0.05 grid. \
 The same --seed gives byte-identical files whatever the number of threads.\n\nExamples:\n  \
 dme synth --out synth/            (125 dead-leaves images, 100 train / 25 test)\n  \
 dme synth --out synth/ --sources ../shared/data/sharp/cbsd68 --noise 0.004\n  \
@@ -56,7 +57,9 @@ pub struct Args {
     #[arg(long)]
     sources: Option<PathBuf>,
     /// Write the realistic set (light-field / RGB-D defocus, clean and noisy) instead.
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = [
+        "count", "size", "test_fraction", "train", "test", "noise", "in_focus", "layered", "sources",
+    ])]
     realistic: bool,
     /// With --realistic: HCI light-field scenes to refocus (default: the bundled RGB-D scenes).
     #[arg(long, requires = "realistic")]
