@@ -5,18 +5,14 @@ use super::runner::EvalReport;
 
 /// Rows = images, columns = methods, cells "MAE/MSE" with three decimals.
 pub fn per_image_table(report: &EvalReport) -> String {
-    let mut header = vec!["Image".to_string()];
-    header.extend(report.methods.iter().map(|m| m.paper_name().to_string()));
-    let rows: Vec<Vec<String>> = report
-        .images
-        .iter()
-        .map(|im| {
-            let mut row = vec![format!("{} ({})", im.id, im.kind)];
-            row.extend(im.runs.iter().map(|r| format!("{:.3}/{:.3}", r.mae, r.mse)));
-            row
-        })
-        .collect();
-    markdown(&header, &rows)
+    method_columns(
+        report,
+        "Image",
+        report.images.iter().map(|im| {
+            let cells = im.runs.iter().map(|r| format!("{:.3}/{:.3}", r.mae, r.mse));
+            (format!("{} ({})", im.id, im.kind), cells.collect())
+        }),
+    )
 }
 
 /// One row per method: MAE mean / std, MSE mean / std, mean seconds per image.
@@ -46,43 +42,45 @@ pub fn summary_table(report: &EvalReport) -> String {
 
 /// Rows = image kinds, columns = methods, cells "MAE/MSE" means over the kind's images.
 pub fn kind_table(report: &EvalReport) -> String {
-    let mut header = vec!["Kind".to_string()];
-    header.extend(report.methods.iter().map(|m| m.paper_name().to_string()));
-    let rows: Vec<Vec<String>> = report
-        .by_kind
-        .iter()
-        .map(|k| {
-            let mut row = vec![format!("{} ({})", k.kind, k.images)];
-            row.extend(
-                k.mae_mean
-                    .iter()
-                    .zip(&k.mse_mean)
-                    .map(|(a, b)| format!("{a:.3}/{b:.3}")),
-            );
-            row
-        })
-        .collect();
-    markdown(&header, &rows)
+    method_columns(
+        report,
+        "Kind",
+        report.by_kind.iter().map(|k| {
+            let cells = k.mae_mean.iter().zip(&k.mse_mean);
+            let cells = cells.map(|(a, b)| format!("{a:.3}/{b:.3}"));
+            (format!("{} ({})", k.kind, k.images), cells.collect())
+        }),
+    )
 }
 
 /// Rows = bins of the true radius (with their share of the pixels), columns = methods, cells
 /// "MAE/bias" pooled over the bin's pixels: where each method errs, and which way.
 pub fn radius_table(report: &EvalReport) -> String {
-    let mut header = vec!["True r (pixels)".to_string()];
+    method_columns(
+        report,
+        "True r (pixels)",
+        report.by_radius.iter().map(|b| {
+            let cells = b.mae.iter().zip(&b.bias);
+            let cells = cells.map(|(m, d)| format!("{m:.3}/{d:+.3}"));
+            (
+                format!("{} ({:.0} %)", b.bin, 100.0 * b.share),
+                cells.collect(),
+            )
+        }),
+    )
+}
+
+/// A table whose first column is `first` (one label per row) and whose other columns are the
+/// report's methods, one cell each.
+fn method_columns(
+    report: &EvalReport,
+    first: &str,
+    rows: impl Iterator<Item = (String, Vec<String>)>,
+) -> String {
+    let mut header = vec![first.to_string()];
     header.extend(report.methods.iter().map(|m| m.paper_name().to_string()));
-    let rows: Vec<Vec<String>> = report
-        .by_radius
-        .iter()
-        .map(|b| {
-            let mut row = vec![format!("{} ({:.0} %)", b.bin, 100.0 * b.share)];
-            row.extend(
-                b.mae
-                    .iter()
-                    .zip(&b.bias)
-                    .map(|(m, d)| format!("{m:.3}/{d:+.3}")),
-            );
-            row
-        })
+    let rows: Vec<Vec<String>> = rows
+        .map(|(label, cells)| std::iter::once(label).chain(cells).collect())
         .collect();
     markdown(&header, &rows)
 }
