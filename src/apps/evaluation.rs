@@ -85,6 +85,52 @@ pub struct DeblurReport {
     pub gain: Vec<Quality>,
     /// The deconvolution's settings (λ, α, solver, map erosion).
     pub settings: DeblurConfig,
+    /// PSNR over the pixels whose true radius lies in one bin, pooled over the images: where
+    /// deblurring gains or loses.
+    pub by_radius: Vec<DeblurBin>,
+}
+
+/// One bin of true radii ([`crate::eval::RADIUS_BIN_EDGES`]): its share of the pixels and the
+/// PSNR of the blurry input and of each column over those pixels.
+#[derive(Clone, Debug, Serialize)]
+pub struct DeblurBin {
+    pub bin: String,
+    pub share: f64,
+    pub blurry_psnr: f64,
+    pub psnr: Vec<f64>,
+}
+
+/// Squared errors summed per true-radius bin (over pixels and channels), and the counts.
+#[derive(Clone, Debug)]
+struct BinnedError {
+    sq: Vec<f64>,
+    samples: Vec<u64>,
+}
+
+impl BinnedError {
+    fn new() -> BinnedError {
+        let n = crate::eval::RADIUS_BIN_EDGES.len() + 1;
+        BinnedError {
+            sq: vec![0.0; n],
+            samples: vec![0; n],
+        }
+    }
+
+    /// Add the squared errors of `test` against `sharp` (clamped to [0, 1], as PSNR does).
+    fn add(&mut self, test: &[Plane], sharp: &[Plane], truth: &Plane) {
+        for (t, s) in test.iter().zip(sharp) {
+            for ((&p, &q), &r) in t.data.iter().zip(&s.data).zip(&truth.data) {
+                let k = crate::eval::RadiusBins::bin_of(r);
+                let d = p.clamp(0.0, 1.0) as f64 - q.clamp(0.0, 1.0) as f64;
+                self.sq[k] += d * d;
+                self.samples[k] += 1;
+            }
+        }
+    }
+
+    fn psnr(&self, k: usize) -> f64 {
+        -10.0 * (self.sq[k] / self.samples[k].max(1) as f64).log10()
+    }
 }
 
 /// Deblur every entry that has a `sharp` image with every method's map and score the results.
@@ -99,6 +145,8 @@ pub fn deblur_evaluation(
         columns.push("true map".into());
     }
     let mut rows = Vec::new();
+    let mut binned_blurry = BinnedError::new();
+    let mut binned = vec![BinnedError::new(); columns.len()];
     for entry in ds.split(options.split.as_deref()) {
         let Some(sharp_file) = &entry.sharp else {
             continue;
@@ -123,17 +171,20 @@ pub fn deblur_evaluation(
                 ),
             ));
         }
+        let truth = ds.ground_truth(entry)?;
+        binned_blurry.add(&blurry.channels, &sharp.channels, &truth);
         let mut deblurred = Vec::with_capacity(columns.len());
         let mut score = |map: Plane| -> Result<()> {
             let (out, _) = deblur_planes(&blurry.channels, &map, &options.deblur)?;
             deblurred.push(Quality::of(&out, &sharp.channels));
+            binned[deblurred.len() - 1].add(&out, &sharp.channels, &truth);
             Ok(())
         };
         for &m in methods {
             score(maps(entry, m)?)?;
         }
         if options.include_true_map {
-            score(ds.ground_truth(entry)?)?;
+            score(truth.clone())?;
         }
         rows.push(DeblurRow {
             id: entry.id.clone(),
@@ -158,6 +209,16 @@ pub fn deblur_evaluation(
             ssim: q.ssim - mean_blurry.ssim,
         })
         .collect();
+    let all: u64 = binned_blurry.samples.iter().sum();
+    let by_radius = (0..binned_blurry.samples.len())
+        .filter(|&k| binned_blurry.samples[k] > 0)
+        .map(|k| DeblurBin {
+            bin: crate::eval::RadiusBins::label(k),
+            share: binned_blurry.samples[k] as f64 / all.max(1) as f64,
+            blurry_psnr: binned_blurry.psnr(k),
+            psnr: binned.iter().map(|b| b.psnr(k)).collect(),
+        })
+        .collect();
     Ok(DeblurReport {
         columns,
         rows,
@@ -165,6 +226,7 @@ pub fn deblur_evaluation(
         mean,
         gain,
         settings: options.deblur.clone(),
+        by_radius,
     })
 }
 
@@ -189,9 +251,28 @@ impl DeblurReport {
                 .map(|g| format!("{:+.2}/{:+.3}", g.psnr, g.ssim)),
         );
         lines.push(gain);
+        let mut bins = vec![{
+            let mut h = vec!["true r".to_string(), "blurry".to_string()];
+            h.extend(self.columns.iter().cloned());
+            h
+        }];
+        for b in &self.by_radius {
+            let mut l = vec![
+                format!("{} ({:.0} %)", b.bin, 100.0 * b.share),
+                format!("{:.2}", b.blurry_psnr),
+            ];
+            l.extend(
+                b.psnr
+                    .iter()
+                    .map(|p| format!("{p:.2} ({:+.2})", p - b.blurry_psnr)),
+            );
+            bins.push(l);
+        }
         format!(
-            "Deblurring, PSNR (dB)/SSIM against the sharp image\n{}",
-            layout(&lines)
+            "Deblurring, PSNR (dB)/SSIM against the sharp image\n{}\n\
+             PSNR (dB) over the pixels of each true-radius bin, all images pooled (gain)\n{}",
+            layout(&lines),
+            layout(&bins)
         )
     }
 }
@@ -496,8 +577,37 @@ mod tests {
         assert!(report.gain[0].psnr > 1.0, "{}", report.table());
         assert!(report.gain[1].psnr.abs() < 0.5, "{}", report.table());
         assert_eq!(report.mean[0], report.mean[2]);
+        // Per true-radius bin: half the pixels in focus, half at r = 3. The true map gains on
+        // the blurred half; the flat map leaves the blurred half as it was, and both keep the
+        // in-focus half (exact in the gather-blurred input) within rounding.
+        let bins = &report.by_radius;
+        assert_eq!(bins.len(), 2, "{}", report.table());
+        assert_eq!(
+            (bins[0].bin.as_str(), bins[1].bin.as_str()),
+            ("< 1", "3–4.5")
+        );
+        assert!(bins.iter().all(|b| (b.share - 0.5).abs() < 1e-12));
+        assert!(
+            bins[1].psnr[0] > bins[1].blurry_psnr + 1.0,
+            "{}",
+            report.table()
+        );
+        assert!(
+            (bins[1].psnr[1] - bins[1].blurry_psnr).abs() < 0.5,
+            "{}",
+            report.table()
+        );
+        assert!(
+            bins[0].psnr[0] > 50.0 && bins[0].psnr[1] > 50.0,
+            "{}",
+            report.table()
+        );
         let table = report.table();
         assert!(table.contains("gain") && table.contains("img1"), "{table}");
+        assert!(
+            table.contains("true-radius bin") && table.contains("3–4.5 (50 %)"),
+            "{table}"
+        );
         serde_json::to_string(&report).unwrap();
     }
 
