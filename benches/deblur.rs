@@ -27,14 +27,12 @@ fn deblur(c: &mut Criterion) {
     .unwrap();
     let mut g = c.benchmark_group("deblur_360_rgb");
     g.sample_size(10);
-    for (name, erosion) in [
-        ("default", DeblurConfig::default().map_erosion),
-        ("spec_b", 0),
-    ] {
-        let cfg = DeblurConfig {
-            map_erosion: erosion,
-            ..DeblurConfig::default()
-        };
+    let spec_b = DeblurConfig {
+        map_erosion: 0,
+        in_focus_blur: 0.0,
+        ..DeblurConfig::default()
+    };
+    for (name, cfg) in [("default", DeblurConfig::default()), ("spec_b", spec_b)] {
         g.bench_function(name, |b| {
             b.iter(|| deblur_image(&image, &map, &cfg).unwrap())
         });

@@ -18,6 +18,7 @@ fn main() {
     // The SPEC's B, with no map erosion: what the README's breakdown measured.
     let cfg = dme::apps::deblur::DeblurConfig {
         map_erosion: 0,
+        in_focus_blur: 0.0,
         ..Default::default()
     };
     let bins = [0.0f32, 0.75, 1.0, 1.5, 2.5, 99.0];

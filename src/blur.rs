@@ -39,6 +39,19 @@ pub fn gather_blur(image: &Plane, map: &Plane) -> Result<Plane> {
 }
 
 /// A defocus map must have its image's size.
+/// Refuse a map with a NaN or infinite radius, naming the first such pixel.
+pub fn check_map_finite(map: &Plane) -> Result<()> {
+    match map.data.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(DmeError::Other(format!(
+            "defocus map value at ({}, {}) is {} (must be a finite radius)",
+            i % map.width,
+            i / map.width,
+            map.data[i]
+        ))),
+        None => Ok(()),
+    }
+}
+
 pub fn check_map_size(map: &Plane, image: &Plane) -> Result<()> {
     if map.same_size(image) {
         return Ok(());
@@ -124,14 +137,7 @@ impl SpatialBlur {
                 message: "the defocus map has no pixels".into(),
             });
         }
-        if let Some(i) = map.data.iter().position(|v| !v.is_finite()) {
-            return Err(DmeError::Other(format!(
-                "defocus map value at ({}, {}) is {} (must be a finite radius)",
-                i % map.width,
-                i / map.width,
-                map.data[i]
-            )));
-        }
+        check_map_finite(map)?;
         // Grid index of every pixel; one kernel per index actually present.
         let steps: Vec<u16> = map
             .data

@@ -42,10 +42,12 @@ fn deblur_and_detect_tables_and_plot() {
         .parse()
         .unwrap();
     assert!(true_gain > 0.5, "{gain_line}");
-    // The SPEC's B exactly (no map erosion), recorded with the results.
+    // The SPEC's B exactly (no map erosion, no in-focus blur), recorded with the results.
     let settings = dir.path().join("deblur.json");
     deblur_eval(&[
         "--deblur-erosion",
+        "0",
+        "--deblur-in-focus-blur",
         "0",
         "--deblur-lambda",
         "0.004",
@@ -58,6 +60,8 @@ fn deblur_and_detect_tables_and_plot() {
         serde_json::from_str(&std::fs::read_to_string(&settings).unwrap()).unwrap();
     let erosion = v.pointer("/deblur/settings/map_erosion");
     assert_eq!(erosion, Some(&serde_json::json!(0)), "{v}");
+    let in_focus = v.pointer("/deblur/settings/in_focus_blur");
+    assert_eq!(in_focus, Some(&serde_json::json!(0.0)), "{v}");
     let passes = v.pointer("/deblur/settings/irls_passes");
     assert_eq!(passes, Some(&serde_json::json!(3)), "{v}");
     let lambda = v

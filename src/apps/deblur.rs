@@ -19,14 +19,30 @@
 //! RGB-D renders and from −0.20 to +1.26 dB on the light fields, the best of k = 0, 3, 5, 8
 //! for the true map on both, while costing it 0.07 dB on the synthetic split (whose gather
 //! blur is exactly B).
+//!
+//! Second departure (`in_focus_blur` c, default 0.6 px; 0 = off): B uses √(r² − c²) for radius r
+//! (blurs compose roughly by adding r², and radii ≤ c become the identity). A map estimated from
+//! a photograph reads its in-focus parts as blurred by what the lens, the sensor and the
+//! demosaicing leave at best focus: on the 24 all-in-focus Kodak photographs (used neither for
+//! training nor for evaluation) the full method reads a median of 0.79 px, where a sharp pixel's
+//! ground truth is 0.5. Deconvolving that blur sharpens past what the lens delivers at best
+//! focus: halos and amplified noise on exactly the parts that were sharp. c = √(0.79² − 0.5²)
+//! makes the median in-focus pixel of those photographs the identity; it changes a radius of 2
+//! by 0.09 px and one of 4 by 0.05 px. Measured with `dme eval --deblur` (README): the full
+//! map's gain went from −0.13 to +0.17 dB on the RGB-D renders, from +0.79 to +0.71 on the
+//! light fields and from +1.71 to +1.57 on the synthetic split.
 
 use serde::{Deserialize, Serialize};
 
-use crate::blur::{check_map_size, SpatialBlur};
+use crate::blur::{check_map_finite, check_map_size, SpatialBlur};
 use crate::error::{DmeError, Result};
 use crate::imageio::ColorImage;
 use crate::plane::Plane;
 use crate::tiling::{tiles, TILE_ABOVE_PIXELS, TILE_CORE};
+
+/// Default [`DeblurConfig::in_focus_blur`]: √(0.79² − 0.5²), 0.79 px being the full method's
+/// median read on all-in-focus photographs (module documentation).
+pub const IN_FOCUS_BLUR: f32 = 0.6;
 
 /// Settings of the deconvolution; the defaults are the paper's (λ, α) and SPEC §7's solver.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -47,6 +63,10 @@ pub struct DeblurConfig {
     /// B uses the map's minimum over a (2k+1)² window (k = this); 0 = the map as given. See the
     /// module documentation.
     pub map_erosion: usize,
+    /// B uses √(r² − c²) for radius r, c = this (px), after the erosion: the blur an estimated
+    /// map reads on in-focus parts, not deconvolved. 0 = the radii as given. See the module
+    /// documentation.
+    pub in_focus_blur: f32,
 }
 
 impl Default for DeblurConfig {
@@ -59,6 +79,7 @@ impl Default for DeblurConfig {
             cg_max_iterations: 200,
             cg_tolerance: 3e-4,
             map_erosion: 3,
+            in_focus_blur: IN_FOCUS_BLUR,
         }
     }
 }
@@ -71,12 +92,14 @@ impl DeblurConfig {
             && self.alpha <= 2.0
             && self.weight_floor > 0.0
             && self.irls_passes >= 1
-            && self.cg_tolerance > 0.0;
+            && self.cg_tolerance > 0.0
+            && self.in_focus_blur >= 0.0
+            && self.in_focus_blur.is_finite();
         if ok {
             Ok(())
         } else {
             Err(DmeError::Config(format!(
-                "deblurring needs λ ≥ 0, 0 < α ≤ 2, floor > 0, ≥ 1 pass, tolerance > 0: {self:?}"
+                "deblurring needs λ ≥ 0, 0 < α ≤ 2, floor > 0, ≥ 1 pass, tolerance > 0, in-focus blur ≥ 0: {self:?}"
             )))
         }
     }
@@ -179,7 +202,9 @@ fn check_planes(channels: &[Plane], map: &Plane) -> Result<()> {
             "deblurring takes 1 to 4 channels of one size".into(),
         ));
     }
-    check_map_size(map, first)
+    check_map_size(map, first)?;
+    // Checked here, not only by SpatialBlur::new: the erosion's minimum would skip a NaN.
+    check_map_finite(map)
 }
 
 /// One problem over the whole of `channels` (checked by the caller).
@@ -189,7 +214,7 @@ fn deblur_whole(
     cfg: &DeblurConfig,
 ) -> Result<(Vec<Plane>, DeblurStats)> {
     cfg.validate()?;
-    let blur = SpatialBlur::new(&local_minimum(map, cfg.map_erosion))?;
+    let blur = SpatialBlur::new(&blur_radii(map, cfg))?;
     if channels.len() == 1 {
         solve_lanes::<1>(&blur, channels, cfg)
     } else {
@@ -229,6 +254,18 @@ fn solve_lanes<const C: usize>(
         })
         .collect();
     Ok((out, stats))
+}
+
+/// The radii B is built from: the map eroded by `map_erosion`, less the in-focus blur.
+pub fn blur_radii(map: &Plane, cfg: &DeblurConfig) -> Plane {
+    let mut radii = local_minimum(map, cfg.map_erosion);
+    let c2 = cfg.in_focus_blur * cfg.in_focus_blur;
+    if c2 > 0.0 {
+        for r in &mut radii.data {
+            *r = (*r * *r - c2).max(0.0).sqrt();
+        }
+    }
+    radii
 }
 
 /// Minimum of `map` over the (2k+1)² window around each pixel (clipped at the borders), as
@@ -534,6 +571,56 @@ mod tests {
             eroded > plain + 1.0,
             "PSNR with the map as given {plain:.2} dB, eroded by 3: {eroded:.2} dB"
         );
+    }
+
+    #[test]
+    fn in_focus_blur_is_taken_off_the_radii_in_quadrature() {
+        let map = Plane::from_vec(5, 1, vec![0.5, 0.6, 1.0, 2.0, 4.0]);
+        let cfg = DeblurConfig {
+            map_erosion: 0,
+            in_focus_blur: 0.6,
+            ..DeblurConfig::default()
+        };
+        let got = blur_radii(&map, &cfg);
+        let want = [0.0, 0.0, 0.8, 1.907_878, 3.954_744];
+        for (g, w) in got.data.iter().zip(want) {
+            assert!((g - w).abs() < 1e-5, "{:?}", got.data);
+        }
+        let off = DeblurConfig {
+            in_focus_blur: 0.0,
+            ..cfg
+        };
+        assert_eq!(blur_radii(&map, &off), map);
+    }
+
+    /// A sharp photograph whose map reads its best focus (≤ c) is left as it is, however the
+    /// prior would have liked to change it: B is the identity and the data term pins x = y.
+    #[test]
+    fn a_map_within_the_in_focus_blur_leaves_the_image_nearly_unchanged() {
+        let sharp = test_image(48, 40);
+        let map = Plane::filled(48, 40, 0.55);
+        let (out, _) =
+            deblur_planes(std::slice::from_ref(&sharp), &map, &DeblurConfig::default()).unwrap();
+        let as_given = DeblurConfig {
+            in_focus_blur: 0.0,
+            map_erosion: 0,
+            ..DeblurConfig::default()
+        };
+        let p = psnr(&out, std::slice::from_ref(&sharp));
+        assert!(p > 40.0, "PSNR {p:.2} dB");
+        // 0.55 rounds to the 0.55 disk, which is not quite the identity: it is deconvolved.
+        let (plain, _) = deblur_planes(std::slice::from_ref(&sharp), &map, &as_given).unwrap();
+        assert!(psnr(&plain, std::slice::from_ref(&sharp)) < p);
+    }
+
+    #[test]
+    fn a_nan_in_the_map_is_refused_even_under_erosion() {
+        let mut map = Plane::filled(8, 8, 1.0);
+        map.set(3, 5, f32::NAN);
+        let err = deblur_planes(&[Plane::new(8, 8)], &map, &DeblurConfig::default())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("(3, 5)"), "{err}");
     }
 
     #[test]

@@ -38,6 +38,11 @@ pub struct Args {
     /// a depth edge rings, one underestimated leaves a little blur (0 = the map as given).
     #[arg(long, value_name = "K", default_value_t = DeblurConfig::default().map_erosion)]
     erosion: usize,
+    /// B uses √(r² − C²) for radius r: a map estimated from a photograph reads its in-focus
+    /// parts as blurred by about this much, which deconvolving would only sharpen into halos
+    /// (0 = the radii as given, e.g. for a map known to be exact).
+    #[arg(long, value_name = "C", default_value_t = DeblurConfig::default().in_focus_blur)]
+    in_focus_blur: f32,
     /// Print the time of each stage (and CG iterations) to stderr.
     #[arg(long)]
     timings: bool,
@@ -70,6 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cg_tolerance: args.cg_tolerance,
         cg_max_iterations: args.cg_iterations,
         map_erosion: args.erosion,
+        in_focus_blur: args.in_focus_blur,
         ..DeblurConfig::default()
     };
     let mut timings = Timings::default();

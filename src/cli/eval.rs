@@ -68,6 +68,11 @@ pub struct Args {
     #[arg(long, value_name = "K", requires = "deblur",
           default_value_t = dme::apps::DeblurConfig::default().map_erosion)]
     deblur_erosion: usize,
+    /// With --deblur: B uses √(r² − C²), for every method and the true map alike: the blur an
+    /// estimated map reads at best focus is not deconvolved (0 = the radii as given).
+    #[arg(long, value_name = "C", requires = "deblur",
+          default_value_t = dme::apps::DeblurConfig::default().in_focus_blur)]
+    deblur_in_focus_blur: f32,
     /// With --deblur: weight λ of the gradient prior (the paper's 2e-3).
     #[arg(long, value_name = "λ", requires = "deblur",
           default_value_t = dme::apps::DeblurConfig::default().lambda)]
@@ -183,6 +188,7 @@ fn run_applications(
                 include_true_map: true,
                 deblur: dme::apps::DeblurConfig {
                     map_erosion: args.deblur_erosion,
+                    in_focus_blur: args.deblur_in_focus_blur,
                     lambda: args.deblur_lambda,
                     irls_passes: args.deblur_passes,
                     cg_tolerance: args.deblur_cg_tolerance,
