@@ -268,9 +268,17 @@ impl DeblurReport {
             );
             bins.push(l);
         }
+        let c = &self.settings;
         format!(
-            "Deblurring, PSNR (dB)/SSIM against the sharp image\n{}\n\
+            "Deblurring (λ = {}, α = {}, {} IRLS passes; B from the map eroded over {}×{}, \
+             in-focus blur {} px), PSNR (dB)/SSIM against the sharp image\n{}\n\
              PSNR (dB) over the pixels of each true-radius bin, all images pooled (gain)\n{}",
+            c.lambda,
+            c.alpha,
+            c.irls_passes,
+            2 * c.map_erosion + 1,
+            2 * c.map_erosion + 1,
+            c.in_focus_blur,
             layout(&lines),
             layout(&bins)
         )
