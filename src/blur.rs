@@ -38,7 +38,6 @@ pub fn gather_blur(image: &Plane, map: &Plane) -> Result<Plane> {
     Ok(SpatialBlur::new(map)?.blur(image))
 }
 
-/// A defocus map must have its image's size.
 /// Refuse a map with a NaN or infinite radius, naming the first such pixel.
 pub fn check_map_finite(map: &Plane) -> Result<()> {
     match map.data.iter().position(|v| !v.is_finite()) {
@@ -52,6 +51,7 @@ pub fn check_map_finite(map: &Plane) -> Result<()> {
     }
 }
 
+/// A defocus map must have its image's size.
 pub fn check_map_size(map: &Plane, image: &Plane) -> Result<()> {
     if map.same_size(image) {
         return Ok(());

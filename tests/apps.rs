@@ -156,6 +156,15 @@ fn deblur_bad_inputs_fail_clearly_and_write_nothing() {
     std::fs::write(&fake, "not a png").unwrap();
     let o = run_with_map("deblur", &fake, &f.path("map.exr"), &out, &[]);
     assert_failed_without_output(&o, &out, &["fake.png"]);
+    // An in-focus blur outside [0, 6] px.
+    let o = run_with_map(
+        "deblur",
+        &f.path("blurry.png"),
+        &f.path("map.exr"),
+        &out,
+        &["--in-focus-blur=7"],
+    );
+    assert_failed_without_output(&o, &out, &["in-focus blur"]);
 }
 
 #[test]

@@ -9,7 +9,8 @@
 //! vectors hold all channels of a pixel together, and one pass over the kernels per product.
 //! Photographs over 2.4 MP are solved in overlapping tiles, so memory is that of one tile.
 //!
-//! Departure from SPEC §7 (`map_erosion`, default 3; 0 is the SPEC's B exactly): B is built
+//! Departure from SPEC §7 (`map_erosion`, default 3; 0 with `in_focus_blur` 0 is the SPEC's B
+//! exactly): B is built
 //! from the map's local minimum over a (2k+1)² window, not from the map itself. Deconvolution
 //! punishes an overestimated radius (ringing) far more than an underestimated one (a little
 //! blur left), and near a depth edge the radius is uncertain twice over: an estimated map
@@ -21,7 +22,8 @@
 //! blur is exactly B).
 //!
 //! Second departure (`in_focus_blur` c, default 0.6 px; 0 = off): B uses √(r² − c²) for radius r
-//! (blurs compose roughly by adding r², and radii ≤ c become the identity). A map estimated from
+//! (blurs compose roughly by adding r²; at c = 0.6 radii up to ≈ 0.78 px become the identity, the
+//! 0.5 px disk). A map estimated from
 //! a photograph reads its in-focus parts as blurred by what the lens, the sensor and the
 //! demosaicing leave at best focus: on the 24 all-in-focus Kodak photographs (used neither for
 //! training nor for evaluation) the full method reads a median of 0.79 px, where a sharp pixel's
@@ -34,7 +36,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::blur::{check_map_finite, check_map_size, SpatialBlur};
+use crate::blur::{check_map_finite, check_map_size, SpatialBlur, MAX_RADIUS};
 use crate::error::{DmeError, Result};
 use crate::imageio::ColorImage;
 use crate::plane::Plane;
@@ -85,7 +87,8 @@ impl Default for DeblurConfig {
 }
 
 impl DeblurConfig {
-    fn validate(&self) -> Result<()> {
+    /// Refuse settings the solver cannot use (callers may check before estimating a map).
+    pub fn validate(&self) -> Result<()> {
         let ok = self.lambda >= 0.0
             && self.lambda.is_finite()
             && self.alpha > 0.0
@@ -93,13 +96,12 @@ impl DeblurConfig {
             && self.weight_floor > 0.0
             && self.irls_passes >= 1
             && self.cg_tolerance > 0.0
-            && self.in_focus_blur >= 0.0
-            && self.in_focus_blur.is_finite();
+            && (0.0..=MAX_RADIUS as f32).contains(&self.in_focus_blur);
         if ok {
             Ok(())
         } else {
             Err(DmeError::Config(format!(
-                "deblurring needs λ ≥ 0, 0 < α ≤ 2, floor > 0, ≥ 1 pass, tolerance > 0, in-focus blur ≥ 0: {self:?}"
+                "deblurring needs λ ≥ 0, 0 < α ≤ 2, floor > 0, ≥ 1 pass, tolerance > 0, 0 ≤ in-focus blur ≤ {MAX_RADIUS} px: {self:?}"
             )))
         }
     }
@@ -262,7 +264,9 @@ pub fn blur_radii(map: &Plane, cfg: &DeblurConfig) -> Plane {
     let c2 = cfg.in_focus_blur * cfg.in_focus_blur;
     if c2 > 0.0 {
         for r in &mut radii.data {
-            *r = (*r * *r - c2).max(0.0).sqrt();
+            // A negative radius means in focus, as B's clamp to 0.5 px reads it.
+            let radius = r.max(0.0);
+            *r = (radius * radius - c2).max(0.0).sqrt();
         }
     }
     radii
@@ -575,14 +579,14 @@ mod tests {
 
     #[test]
     fn in_focus_blur_is_taken_off_the_radii_in_quadrature() {
-        let map = Plane::from_vec(5, 1, vec![0.5, 0.6, 1.0, 2.0, 4.0]);
+        let map = Plane::from_vec(6, 1, vec![-2.0, 0.5, 0.6, 1.0, 2.0, 4.0]);
         let cfg = DeblurConfig {
             map_erosion: 0,
             in_focus_blur: 0.6,
             ..DeblurConfig::default()
         };
         let got = blur_radii(&map, &cfg);
-        let want = [0.0, 0.0, 0.8, 1.907_878, 3.954_744];
+        let want = [0.0, 0.0, 0.0, 0.8, 1.907_878, 3.954_744];
         for (g, w) in got.data.iter().zip(want) {
             assert!((g - w).abs() < 1e-5, "{:?}", got.data);
         }

@@ -83,7 +83,7 @@ pub struct DeblurReport {
     pub mean: Vec<Quality>,
     /// mean − mean_blurry per column.
     pub gain: Vec<Quality>,
-    /// The deconvolution's settings (λ, α, solver, map erosion).
+    /// The deconvolution's settings (λ, α, solver, map erosion, in-focus blur).
     pub settings: DeblurConfig,
     /// PSNR over the pixels whose true radius lies in one bin, pooled over the images: where
     /// deblurring gains or loses.
@@ -269,15 +269,17 @@ impl DeblurReport {
             bins.push(l);
         }
         let c = &self.settings;
+        let b_from = match c.map_erosion {
+            0 => "the map as given".to_string(),
+            k => format!("the map eroded over {0}×{0}", 2 * k + 1),
+        };
         format!(
-            "Deblurring (λ = {}, α = {}, {} IRLS passes; B from the map eroded over {}×{}, \
-             in-focus blur {} px), PSNR (dB)/SSIM against the sharp image\n{}\n\
+            "Deblurring (λ = {}, α = {}, {} IRLS passes; B from {b_from}, in-focus blur {} px), \
+             PSNR (dB)/SSIM against the sharp image\n{}\n\
              PSNR (dB) over the pixels of each true-radius bin, all images pooled (gain)\n{}",
             c.lambda,
             c.alpha,
             c.irls_passes,
-            2 * c.map_erosion + 1,
-            2 * c.map_erosion + 1,
             c.in_focus_blur,
             layout(&lines),
             layout(&bins)

@@ -78,6 +78,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         in_focus_blur: args.in_focus_blur,
         ..DeblurConfig::default()
     };
+    // Before the map is estimated, which may take a while.
+    cfg.validate()?;
     let mut timings = Timings::default();
     let input = &args.source.input;
     let image = timings.time("load", || dme::imageio::load_image(input))?;

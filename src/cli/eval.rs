@@ -64,7 +64,8 @@ pub struct Args {
     #[arg(long, conflicts_with = "detect")]
     deblur: bool,
     /// With --deblur: the blur is built from each map's minimum over a (2K+1)² window, for
-    /// every method and the true map alike (0 = the maps as given, SPEC §7's B).
+    /// every method and the true map alike (0 = the maps as given; with
+    /// --deblur-in-focus-blur 0 too, SPEC §7's B).
     #[arg(long, value_name = "K", requires = "deblur",
           default_value_t = dme::apps::DeblurConfig::default().map_erosion)]
     deblur_erosion: usize,
@@ -195,6 +196,7 @@ fn run_applications(
                     ..Default::default()
                 },
             };
+            opts.deblur.validate()?;
             let report = deblur_evaluation(&dataset, &maps, methods, &opts)?;
             println!("{title}: deblurring, PSNR/SSIM against the sharp images\n");
             print!("{}", report.table());
