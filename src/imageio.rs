@@ -20,6 +20,9 @@ pub struct ColorImage {
     pub channels: Vec<Plane>,
     /// Bits per sample of the stored file (8 or 16), so outputs can match the input.
     pub bit_depth: u8,
+    /// The file's alpha channel, if it has one: not part of the scene (the map and the
+    /// deblurring ignore it), kept so that a written result does not lose it.
+    pub alpha: Option<Plane>,
 }
 
 impl ColorImage {
@@ -53,7 +56,8 @@ impl ColorImage {
     }
 }
 
-/// Decode an image file. Alpha is dropped (the map describes the photographed scene).
+/// Decode an image file. Alpha is kept aside in [`ColorImage::alpha`] (the map describes the
+/// photographed scene).
 pub fn load_image(path: &Path) -> Result<ColorImage> {
     let bytes = std::fs::read(path).map_err(|e| DmeError::input(path, io_reason(&e)))?;
     if bytes.is_empty() {
@@ -118,9 +122,18 @@ pub fn load_image(path: &Path) -> Result<ColorImage> {
                 .collect(),
         )]
     };
+    let alpha = img.color().has_alpha().then(|| {
+        let la = img.to_luma_alpha32f();
+        Plane::from_vec(
+            w,
+            h,
+            la.pixels().map(|px| px.0[1].clamp(0.0, 1.0)).collect(),
+        )
+    });
     Ok(ColorImage {
         channels,
         bit_depth,
+        alpha,
     })
 }
 
@@ -252,58 +265,82 @@ pub fn write_npy(path: &Path, map: &Plane) -> Result<()> {
 
 /// Grey PNG of values in [0, 1] at 8 or 16 bits.
 pub fn write_grey_png(path: &Path, plane: &Plane, bits: u8) -> Result<()> {
-    let (w, h) = (plane.width as u32, plane.height as u32);
-    let img: image::DynamicImage = if bits == 16 {
-        let data: Vec<u16> = plane
-            .data
-            .iter()
-            .map(|&v| (v.clamp(0.0, 1.0) * 65535.0).round() as u16)
-            .collect();
-        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, data)
-            .unwrap()
-            .into()
-    } else {
-        let data: Vec<u8> = plane
-            .data
-            .iter()
-            .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-            .collect();
-        image::ImageBuffer::<image::Luma<u8>, _>::from_raw(w, h, data)
-            .unwrap()
-            .into()
-    };
-    write_png(path, &img)
+    write_planes_png(path, &[plane], bits)
 }
 
 /// RGB PNG from three planes in [0, 1] at 8 or 16 bits (one plane writes a grey PNG).
 pub fn write_color_png(path: &Path, channels: &[Plane], bits: u8) -> Result<()> {
-    if channels.len() == 1 {
-        return write_grey_png(path, &channels[0], bits);
+    let planes: Vec<&Plane> = channels.iter().take(3).collect();
+    write_planes_png(path, &planes, bits)
+}
+
+/// A photograph as PNG at its own bit depth, grey or RGB, with its alpha channel if it has one.
+pub fn write_image_png(path: &Path, image: &ColorImage) -> Result<()> {
+    let mut planes: Vec<&Plane> = image.channels.iter().take(3).collect();
+    planes.extend(&image.alpha);
+    write_planes_png(path, &planes, image.bit_depth)
+}
+
+/// 1 to 4 planes of one size in [0, 1], interleaved as L, LA, RGB or RGBA at 8 or 16 bits.
+fn write_planes_png(path: &Path, planes: &[&Plane], bits: u8) -> Result<()> {
+    if planes.iter().any(|p| !p.same_size(planes[0])) {
+        return Err(DmeError::output(
+            path,
+            "cannot write planes of different sizes",
+        ));
     }
-    let (w, h) = (channels[0].width as u32, channels[0].height as u32);
-    let n = channels[0].len();
-    let img: image::DynamicImage = if bits == 16 {
-        let mut data = Vec::with_capacity(n * 3);
-        for i in 0..n {
-            for c in channels.iter().take(3) {
-                data.push((c.data[i].clamp(0.0, 1.0) * 65535.0).round() as u16);
-            }
-        }
-        image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, data)
-            .unwrap()
-            .into()
-    } else {
-        let mut data = Vec::with_capacity(n * 3);
-        for i in 0..n {
-            for c in channels.iter().take(3) {
-                data.push((c.data[i].clamp(0.0, 1.0) * 255.0).round() as u8);
-            }
-        }
-        image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(w, h, data)
-            .unwrap()
-            .into()
+    let (w, h) = (planes[0].width as u32, planes[0].height as u32);
+    let n = planes[0].len();
+    let interleaved = |scale: f32| {
+        (0..n).flat_map(move |i| {
+            planes
+                .iter()
+                .map(move |p| (p.data[i].clamp(0.0, 1.0) * scale).round())
+        })
     };
+    let img = if bits == 16 {
+        interleaved_image(
+            w,
+            h,
+            planes.len(),
+            interleaved(65535.0).map(|v| v as u16).collect(),
+        )
+    } else {
+        interleaved_image(
+            w,
+            h,
+            planes.len(),
+            interleaved(255.0).map(|v| v as u8).collect(),
+        )
+    }
+    .expect("planes of one size fill the buffer exactly");
     write_png(path, &img)
+}
+
+/// `data` holding `count` interleaved samples per pixel as an L, LA, RGB or RGBA image.
+fn interleaved_image<T: image::Primitive>(
+    w: u32,
+    h: u32,
+    count: usize,
+    data: Vec<T>,
+) -> Option<image::DynamicImage>
+where
+    image::Luma<T>: image::Pixel<Subpixel = T>,
+    image::LumaA<T>: image::Pixel<Subpixel = T>,
+    image::Rgb<T>: image::Pixel<Subpixel = T>,
+    image::Rgba<T>: image::Pixel<Subpixel = T>,
+    image::DynamicImage: From<image::ImageBuffer<image::Luma<T>, Vec<T>>>
+        + From<image::ImageBuffer<image::LumaA<T>, Vec<T>>>
+        + From<image::ImageBuffer<image::Rgb<T>, Vec<T>>>
+        + From<image::ImageBuffer<image::Rgba<T>, Vec<T>>>,
+{
+    use image::ImageBuffer as Buf;
+    match count {
+        1 => Buf::<image::Luma<T>, _>::from_raw(w, h, data).map(Into::into),
+        2 => Buf::<image::LumaA<T>, _>::from_raw(w, h, data).map(Into::into),
+        3 => Buf::<image::Rgb<T>, _>::from_raw(w, h, data).map(Into::into),
+        _ => Buf::<image::Rgba<T>, _>::from_raw(w, h, data).map(Into::into),
+    }
 }
 
 fn write_png(path: &Path, img: &image::DynamicImage) -> Result<()> {

@@ -6,7 +6,7 @@ use std::process::{Command, Output};
 
 use dme::apps::metrics::psnr;
 use dme::apps::SpatialBlur;
-use dme::imageio::{load_image, write_color_png, write_map};
+use dme::imageio::{load_image, write_color_png, write_image_png, write_map, ColorImage};
 use dme::Plane;
 
 /// `dme CMD INPUT --map MAP -o OUT EXTRA…`.
@@ -113,6 +113,38 @@ fn deblur_keeps_16_bit_depth_and_grey() {
     assert!(o.status.success(), "{}", stderr(&o));
     let img = load_image(&out).unwrap();
     assert_eq!((img.bit_depth, img.channels.len()), (16, 1));
+}
+
+/// A photograph with transparency keeps it: the colour is deblurred, the alpha written back as
+/// it was (grey + alpha and RGBA, 8 and 16 bits).
+#[test]
+fn deblur_keeps_the_alpha_channel_unchanged() {
+    let f = Fixture::new(24, 20, 1.5);
+    let alpha = Plane::from_fn(24, 20, |x, y| ((x * 11 + y * 5) % 256) as f32 / 255.0);
+    for (channels, bits) in [(1, 8), (3, 8), (1, 16), (3, 16)] {
+        let input = f.path(&format!("alpha-{channels}-{bits}.png"));
+        let image = ColorImage {
+            channels: f.blurry[..channels].to_vec(),
+            bit_depth: bits,
+            alpha: Some(alpha.clone()),
+        };
+        write_image_png(&input, &image).unwrap();
+        let out = f.path(&format!("out-{channels}-{bits}.png"));
+        let o = run_with_map("deblur", &input, &f.path("map.exr"), &out, &[]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let got = load_image(&out).unwrap();
+        assert_eq!((got.channels.len(), got.bit_depth), (channels, bits));
+        let got_alpha = got.alpha.expect("the alpha channel is written");
+        let worst = got_alpha
+            .data
+            .iter()
+            .zip(&alpha.data)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 0.5 / 255.0, "alpha changed by {worst}");
+        let before = psnr(&f.blurry[..channels], &f.sharp[..channels]);
+        assert!(psnr(&got.channels, &f.sharp[..channels]) > before + 2.0);
+    }
 }
 
 #[test]

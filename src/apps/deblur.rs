@@ -114,7 +114,7 @@ pub struct DeblurStats {
 }
 
 /// Deblur a photograph (grey or RGB) with its defocus map; the result keeps the input's bit
-/// depth. The map must have the image's size.
+/// depth and its alpha channel, unchanged. The map must have the image's size.
 pub fn deblur_image(
     image: &ColorImage,
     map: &Plane,
@@ -125,6 +125,7 @@ pub fn deblur_image(
         ColorImage {
             channels,
             bit_depth: image.bit_depth,
+            alpha: image.alpha.clone(),
         },
         stats,
     ))

@@ -88,7 +88,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .time("deblur", || dme::apps::deblur_image(&image, &map, &cfg))
         .with_context(|| format!("{}", input.display()))?;
     timings.time("write", || {
-        dme::imageio::write_color_png(&args.output, &sharp.channels, sharp.bit_depth)
+        dme::imageio::write_image_png(&args.output, &sharp)
     })?;
     if args.timings {
         eprintln!(
