@@ -150,6 +150,13 @@ fn io_reason(e: &std::io::Error) -> String {
     }
 }
 
+/// `path`'s extension in lower case, if it has one.
+pub fn lowercase_extension(path: &Path) -> Option<String> {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+}
+
 /// Output formats for a defocus map, chosen by the file extension.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MapFormat {
@@ -160,11 +167,7 @@ pub enum MapFormat {
 
 impl MapFormat {
     pub fn from_path(path: &Path) -> Result<MapFormat> {
-        let ext = path
-            .extension()
-            .and_then(|e| e.to_str())
-            .map(|e| e.to_ascii_lowercase());
-        match ext.as_deref() {
+        match lowercase_extension(path).as_deref() {
             Some("exr") => Ok(MapFormat::Exr),
             Some("png") => Ok(MapFormat::Png16),
             Some("npy") => Ok(MapFormat::Npy),
@@ -274,15 +277,83 @@ pub fn write_color_png(path: &Path, channels: &[Plane], bits: u8) -> Result<()> 
     write_planes_png(path, &planes, bits)
 }
 
-/// A photograph as PNG at its own bit depth, grey or RGB, with its alpha channel if it has one.
-pub fn write_image_png(path: &Path, image: &ColorImage) -> Result<()> {
+/// File formats a photograph can be written in, chosen by the extension.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PhotoFormat {
+    Png,
+    Tiff,
+    Jpeg,
+}
+
+impl PhotoFormat {
+    /// The format of `path` by its extension (.png, .tif/.tiff, .jpg/.jpeg), with a message
+    /// naming the file otherwise.
+    pub fn from_path(path: &Path) -> Result<PhotoFormat> {
+        match lowercase_extension(path).as_deref() {
+            Some("png") => Ok(PhotoFormat::Png),
+            Some("tif" | "tiff") => Ok(PhotoFormat::Tiff),
+            Some("jpg" | "jpeg") => Ok(PhotoFormat::Jpeg),
+            _ => Err(DmeError::output(
+                path,
+                "unknown image extension: use .png, .tif/.tiff or .jpg/.jpeg",
+            )),
+        }
+    }
+}
+
+/// JPEG quality of [`write_image`]: high, as for a photograph that was worth deblurring.
+pub const JPEG_QUALITY: u8 = 95;
+
+/// A photograph in the format of `path`'s extension (see [`PhotoFormat`]). PNG and TIFF keep
+/// the bit depth and the alpha channel; JPEG is 8-bit and cannot hold alpha, so an image with
+/// alpha is refused there rather than silently losing it.
+pub fn write_image(path: &Path, image: &ColorImage) -> Result<()> {
+    let format = check_writable(path, image)?;
+    let img = photo_image(path, image)?;
+    match format {
+        PhotoFormat::Png => write_png(path, &img),
+        PhotoFormat::Tiff => write_encoded(path, &img, image::ImageFormat::Tiff),
+        PhotoFormat::Jpeg => {
+            let img = if image.is_grey() {
+                image::DynamicImage::ImageLuma8(img.to_luma8())
+            } else {
+                image::DynamicImage::ImageRgb8(img.to_rgb8())
+            };
+            write_atomic(path, |w| {
+                image::codecs::jpeg::JpegEncoder::new_with_quality(w, JPEG_QUALITY)
+                    .encode_image(&img)
+                    .map_err(|e| DmeError::output(path, e.to_string()))
+            })
+        }
+    }
+}
+
+/// The format [`write_image`] would write `image` to `path` in, or why it cannot: callers
+/// check before spending time on the image.
+pub fn check_writable(path: &Path, image: &ColorImage) -> Result<PhotoFormat> {
+    let format = PhotoFormat::from_path(path)?;
+    if format == PhotoFormat::Jpeg && image.alpha.is_some() {
+        return Err(DmeError::output(
+            path,
+            "JPEG cannot hold the input's alpha channel: write .png or .tif",
+        ));
+    }
+    Ok(format)
+}
+
+/// The photograph's planes (grey or RGB, then alpha) as one image at its bit depth.
+fn photo_image(path: &Path, image: &ColorImage) -> Result<image::DynamicImage> {
     let mut planes: Vec<&Plane> = image.channels.iter().take(3).collect();
     planes.extend(&image.alpha);
-    write_planes_png(path, &planes, image.bit_depth)
+    planes_image(path, &planes, image.bit_depth)
 }
 
 /// 1 to 4 planes of one size in [0, 1], interleaved as L, LA, RGB or RGBA at 8 or 16 bits.
 fn write_planes_png(path: &Path, planes: &[&Plane], bits: u8) -> Result<()> {
+    write_png(path, &planes_image(path, planes, bits)?)
+}
+
+fn planes_image(path: &Path, planes: &[&Plane], bits: u8) -> Result<image::DynamicImage> {
     if planes.iter().any(|p| !p.same_size(planes[0])) {
         return Err(DmeError::output(
             path,
@@ -312,9 +383,8 @@ fn write_planes_png(path: &Path, planes: &[&Plane], bits: u8) -> Result<()> {
             planes.len(),
             interleaved(255.0).map(|v| v as u8).collect(),
         )
-    }
-    .expect("planes of one size fill the buffer exactly");
-    write_png(path, &img)
+    };
+    Ok(img.expect("planes of one size fill the buffer exactly"))
 }
 
 /// `data` holding `count` interleaved samples per pixel as an L, LA, RGB or RGBA image.
@@ -344,9 +414,14 @@ where
 }
 
 fn write_png(path: &Path, img: &image::DynamicImage) -> Result<()> {
+    write_encoded(path, img, image::ImageFormat::Png)
+}
+
+/// Encode in memory (the encoders want `Seek`), then write atomically.
+fn write_encoded(path: &Path, img: &image::DynamicImage, format: image::ImageFormat) -> Result<()> {
     write_atomic(path, |w| {
         let mut buf = Vec::new();
-        img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+        img.write_to(&mut std::io::Cursor::new(&mut buf), format)
             .map_err(|e| DmeError::output(path, e.to_string()))?;
         w.write_all(&buf)
             .map_err(|e| DmeError::output(path, e.to_string()))

@@ -6,7 +6,7 @@ use std::process::{Command, Output};
 
 use dme::apps::metrics::psnr;
 use dme::apps::SpatialBlur;
-use dme::imageio::{load_image, write_color_png, write_image_png, write_map, ColorImage};
+use dme::imageio::{load_image, write_color_png, write_image, write_map, ColorImage};
 use dme::Plane;
 
 /// `dme CMD INPUT --map MAP -o OUT EXTRA…`.
@@ -115,6 +115,32 @@ fn deblur_keeps_16_bit_depth_and_grey() {
     assert_eq!((img.bit_depth, img.channels.len()), (16, 1));
 }
 
+/// TIFF keeps the bit depth like PNG; JPEG writes 8 bits; both deblur like PNG.
+#[test]
+fn deblur_writes_tiff_and_jpeg_by_the_extension() {
+    let f = Fixture::new(48, 40, 2.0);
+    let input16 = f.path("blurry16.png");
+    write_color_png(&input16, &f.blurry, 16).unwrap();
+    let before = psnr(&f.blurry, &f.sharp);
+    for (name, bits) in [
+        ("out.tif", 16),
+        ("out.TIFF", 16),
+        ("out.jpg", 8),
+        ("out.jpeg", 8),
+    ] {
+        let out = f.path(name);
+        let o = run_with_map("deblur", &input16, &f.path("map.exr"), &out, &[]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        let got = load_image(&out).unwrap();
+        assert_eq!((got.channels.len(), got.bit_depth), (3, bits), "{name}");
+        let after = psnr(&got.channels, &f.sharp);
+        assert!(
+            after > before + 3.0,
+            "{name}: PSNR {before:.2} → {after:.2}"
+        );
+    }
+}
+
 /// A photograph with transparency keeps it: the colour is deblurred, the alpha written back as
 /// it was (grey + alpha and RGBA, 8 and 16 bits).
 #[test]
@@ -128,7 +154,7 @@ fn deblur_keeps_the_alpha_channel_unchanged() {
             bit_depth: bits,
             alpha: Some(alpha.clone()),
         };
-        write_image_png(&input, &image).unwrap();
+        write_image(&input, &image).unwrap();
         let out = f.path(&format!("out-{channels}-{bits}.png"));
         let o = run_with_map("deblur", &input, &f.path("map.exr"), &out, &[]);
         assert!(o.status.success(), "{}", stderr(&o));
@@ -174,15 +200,26 @@ fn deblur_bad_inputs_fail_clearly_and_write_nothing() {
     let o = run_with_map("deblur", &f.path("blurry.png"), &txt, &out, &[]);
     assert_failed_without_output(&o, &out, &["map.txt", "extension"]);
     // Unknown output extension.
-    let jpg = f.path("out.jpg");
+    let bmp = f.path("out.bmp");
     let o = run_with_map(
         "deblur",
         &f.path("blurry.png"),
         &f.path("map.exr"),
-        &jpg,
+        &bmp,
         &[],
     );
-    assert_failed_without_output(&o, &jpg, &["out.jpg", ".png"]);
+    assert_failed_without_output(&o, &bmp, &["out.bmp", ".png", ".tif", ".jpg"]);
+    // JPEG cannot hold an alpha channel: refused, not dropped.
+    let rgba = f.path("rgba.png");
+    let image = ColorImage {
+        channels: f.blurry.clone(),
+        bit_depth: 8,
+        alpha: Some(Plane::filled(16, 12, 0.5)),
+    };
+    write_image(&rgba, &image).unwrap();
+    let jpg = f.path("out.jpg");
+    let o = run_with_map("deblur", &rgba, &f.path("map.exr"), &jpg, &[]);
+    assert_failed_without_output(&o, &jpg, &["out.jpg", "alpha"]);
     // Not an image.
     let fake = f.path("fake.png");
     std::fs::write(&fake, "not a png").unwrap();

@@ -9,14 +9,16 @@ use dme::{EstimateOptions, Method, Plane, Timings};
 #[derive(clap::Args)]
 #[command(
     after_long_help = "Solves min_x ‖Bx − y‖² + λ(‖D_h x‖_α^α + ‖D_v x‖_α^α) with B the \
-per-pixel disk blur of the map (IRLS + CG). The output is a PNG with the input's bit depth \
-(8 or 16).\n\nExamples:\n  dme deblur photo.png -o sharp.png                 (estimates the map first)\n  \
-dme deblur photo.png --map map.exr -o sharp.png --timings"
+per-pixel disk blur of the map (IRLS + CG). The output format follows its extension: PNG or \
+TIFF keep the input's bit depth (8 or 16) and alpha channel; JPEG (quality 95) is 8-bit and \
+refuses an input with alpha.\n\nExamples:\n  dme deblur photo.png -o sharp.png                 (estimates the map first)\n  \
+dme deblur photo.png --map map.exr -o sharp.png --timings\n  \
+dme deblur photo.jpg -o sharp.jpg"
 )]
 pub struct Args {
     #[command(flatten)]
     source: MapSource,
-    /// Output image (.png).
+    /// Output image (.png, .tif/.tiff, .jpg/.jpeg).
     #[arg(short, long)]
     output: PathBuf,
     /// Weight λ of the gradient prior.
@@ -67,7 +69,9 @@ pub struct MapSource {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    require_png(&args.output)?;
+    // The output name and the settings are checked before the photograph is even read, the
+    // output format against the photograph before its map is estimated.
+    dme::imageio::PhotoFormat::from_path(&args.output)?;
     let cfg = DeblurConfig {
         lambda: args.lambda,
         alpha: args.alpha,
@@ -78,18 +82,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         in_focus_blur: args.in_focus_blur,
         ..DeblurConfig::default()
     };
-    // Before the map is estimated, which may take a while.
     cfg.validate()?;
     let mut timings = Timings::default();
     let input = &args.source.input;
     let image = timings.time("load", || dme::imageio::load_image(input))?;
+    dme::imageio::check_writable(&args.output, &image)?;
     let map = args.source.obtain_map(&image, &mut timings)?;
     let (sharp, stats) = timings
         .time("deblur", || dme::apps::deblur_image(&image, &map, &cfg))
         .with_context(|| format!("{}", input.display()))?;
-    timings.time("write", || {
-        dme::imageio::write_image_png(&args.output, &sharp)
-    })?;
+    timings.time("write", || dme::imageio::write_image(&args.output, &sharp))?;
     if args.timings {
         eprintln!(
             "{}:\n{}CG iterations per IRLS pass: {:?}",
@@ -102,11 +104,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 pub(super) fn require_png(path: &Path) -> anyhow::Result<()> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase());
-    if ext.as_deref() != Some("png") {
+    if dme::imageio::lowercase_extension(path).as_deref() != Some("png") {
         bail!(
             "{}: the output is written as PNG: use a .png name",
             path.display()

@@ -137,12 +137,7 @@ fn estimate_one(
     // Check the output before the work, so a bad path fails fast.
     dme::imageio::MapFormat::from_path(output)?;
     if let Some(p) = preview {
-        if p.extension()
-            .and_then(|e| e.to_str())
-            .map(|e| e.to_ascii_lowercase())
-            .as_deref()
-            != Some("png")
-        {
+        if dme::imageio::lowercase_extension(p).as_deref() != Some("png") {
             bail!(
                 "{}: the preview is written as PNG: use a .png name",
                 p.display()
