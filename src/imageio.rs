@@ -23,6 +23,10 @@ pub struct ColorImage {
     /// The file's alpha channel, if it has one: not part of the scene (the map and the
     /// deblurring ignore it), kept so that a written result does not lose it.
     pub alpha: Option<Plane>,
+    /// The file's embedded ICC colour profile, when it describes the planes as decoded (an RGB
+    /// profile for colour, a grey one for grey; a CMYK file's profile does not), so that a
+    /// written result shows the same colours.
+    pub icc_profile: Option<Vec<u8>>,
 }
 
 impl ColorImage {
@@ -72,6 +76,7 @@ pub fn load_image(path: &Path) -> Result<ColorImage> {
             "not an image (unrecognised format; PNG, JPEG and TIFF are supported)",
         ));
     }
+    let reader_format = reader.format();
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_SIDE);
     limits.max_image_height = Some(MAX_SIDE);
@@ -85,6 +90,13 @@ pub fn load_image(path: &Path) -> Result<ColorImage> {
     let orientation = decoder
         .orientation()
         .unwrap_or(image::metadata::Orientation::NoTransforms);
+    let format = reader_format;
+    let icc = decoder.icc_profile().ok().flatten().or_else(|| {
+        // image 0.25's TIFF decoder answers None even when the tag is there.
+        (format == Some(image::ImageFormat::Tiff))
+            .then(|| tiff_icc_profile(&bytes))
+            .flatten()
+    });
     let mut img = image::DynamicImage::from_decoder(decoder).map_err(cannot)?;
     img.apply_orientation(orientation);
     let (w, h) = (img.width() as usize, img.height() as usize);
@@ -130,11 +142,25 @@ pub fn load_image(path: &Path) -> Result<ColorImage> {
             la.pixels().map(|px| px.0[1].clamp(0.0, 1.0)).collect(),
         )
     });
+    // An ICC header names its colour space at bytes 16..20.
+    let space = if channels.len() == 3 {
+        b"RGB "
+    } else {
+        b"GRAY"
+    };
+    let icc_profile = icc.filter(|p| p.get(16..20) == Some(&space[..]));
     Ok(ColorImage {
         channels,
         bit_depth,
         alpha,
+        icc_profile,
     })
+}
+
+/// The ICC profile tag of a TIFF file, read with the `tiff` crate itself.
+fn tiff_icc_profile(bytes: &[u8]) -> Option<Vec<u8>> {
+    let mut decoder = tiff::decoder::Decoder::new(std::io::Cursor::new(bytes)).ok()?;
+    decoder.get_tag_u8_vec(tiff::tags::Tag::IccProfile).ok()
 }
 
 /// Decode an image and return its luminance in [0, 1].
@@ -309,23 +335,49 @@ pub const JPEG_QUALITY: u8 = 95;
 /// alpha is refused there rather than silently losing it.
 pub fn write_image(path: &Path, image: &ColorImage) -> Result<()> {
     let format = check_writable(path, image)?;
-    let img = photo_image(path, image)?;
-    match format {
-        PhotoFormat::Png => write_png(path, &img),
-        PhotoFormat::Tiff => write_encoded(path, &img, image::ImageFormat::Tiff),
-        PhotoFormat::Jpeg => {
-            let img = if image.is_grey() {
-                image::DynamicImage::ImageLuma8(img.to_luma8())
-            } else {
-                image::DynamicImage::ImageRgb8(img.to_rgb8())
-            };
-            write_atomic(path, |w| {
-                image::codecs::jpeg::JpegEncoder::new_with_quality(w, JPEG_QUALITY)
-                    .encode_image(&img)
-                    .map_err(|e| DmeError::output(path, e.to_string()))
-            })
-        }
+    let mut img = photo_image(path, image)?;
+    if format == PhotoFormat::Jpeg {
+        img = if image.is_grey() {
+            image::DynamicImage::ImageLuma8(img.to_luma8())
+        } else {
+            image::DynamicImage::ImageRgb8(img.to_rgb8())
+        };
     }
+    let failed = |e: &dyn std::fmt::Display| DmeError::output(path, e.to_string());
+    write_atomic(path, |w| {
+        // Encoded in memory: the TIFF encoder wants `Seek`.
+        let mut buf = std::io::Cursor::new(Vec::new());
+        let icc = image.icc_profile.clone();
+        match format {
+            PhotoFormat::Png => {
+                encode_with_profile(image::codecs::png::PngEncoder::new(&mut buf), &img, icc)
+            }
+            PhotoFormat::Tiff => {
+                encode_with_profile(image::codecs::tiff::TiffEncoder::new(&mut buf), &img, icc)
+            }
+            PhotoFormat::Jpeg => encode_with_profile(
+                image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, JPEG_QUALITY),
+                &img,
+                icc,
+            ),
+        }
+        .map_err(|e| failed(&e))?;
+        w.write_all(buf.get_ref()).map_err(|e| failed(&e))
+    })
+}
+
+/// Encode `img` with `encoder`, embedding the ICC profile if there is one.
+fn encode_with_profile(
+    mut encoder: impl image::ImageEncoder,
+    img: &image::DynamicImage,
+    icc: Option<Vec<u8>>,
+) -> std::result::Result<(), String> {
+    if let Some(profile) = icc {
+        encoder
+            .set_icc_profile(profile)
+            .map_err(|e| e.to_string())?;
+    }
+    img.write_with_encoder(encoder).map_err(|e| e.to_string())
 }
 
 /// The format [`write_image`] would write `image` to `path` in, or why it cannot: callers

@@ -141,6 +141,52 @@ fn deblur_writes_tiff_and_jpeg_by_the_extension() {
     }
 }
 
+/// A stand-in ICC profile: a 132-byte header naming `space`, and no tags.
+fn fake_icc_profile(space: &[u8; 4]) -> Vec<u8> {
+    let mut p = vec![0u8; 132];
+    p[..4].copy_from_slice(&132u32.to_be_bytes());
+    p[12..16].copy_from_slice(b"mntr");
+    p[16..20].copy_from_slice(space);
+    p[36..40].copy_from_slice(b"acsp");
+    p
+}
+
+/// The colour profile of the photograph comes out with the deblurred image in every format; a
+/// profile that does not describe the decoded planes (grey planes, RGB profile) is not kept.
+#[test]
+fn deblur_keeps_the_colour_profile() {
+    let f = Fixture::new(24, 20, 1.5);
+    let profile = fake_icc_profile(b"RGB ");
+    let input = f.path("tagged.png");
+    let image = ColorImage {
+        channels: f.blurry.clone(),
+        bit_depth: 8,
+        alpha: None,
+        icc_profile: Some(profile.clone()),
+    };
+    write_image(&input, &image).unwrap();
+    assert_eq!(
+        load_image(&input).unwrap().icc_profile.as_ref(),
+        Some(&profile)
+    );
+    for name in ["out.png", "out.tif", "out.jpg"] {
+        let out = f.path(name);
+        let o = run_with_map("deblur", &input, &f.path("map.exr"), &out, &[]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        let got = load_image(&out).unwrap();
+        assert_eq!(got.icc_profile.as_ref(), Some(&profile), "{name}");
+    }
+    let grey = f.path("grey-tagged.png");
+    let image = ColorImage {
+        channels: f.blurry[..1].to_vec(),
+        bit_depth: 8,
+        alpha: None,
+        icc_profile: Some(profile),
+    };
+    write_image(&grey, &image).unwrap();
+    assert_eq!(load_image(&grey).unwrap().icc_profile, None);
+}
+
 /// A photograph with transparency keeps it: the colour is deblurred, the alpha written back as
 /// it was (grey + alpha and RGBA, 8 and 16 bits).
 #[test]
@@ -153,6 +199,7 @@ fn deblur_keeps_the_alpha_channel_unchanged() {
             channels: f.blurry[..channels].to_vec(),
             bit_depth: bits,
             alpha: Some(alpha.clone()),
+            icc_profile: None,
         };
         write_image(&input, &image).unwrap();
         let out = f.path(&format!("out-{channels}-{bits}.png"));
@@ -215,6 +262,7 @@ fn deblur_bad_inputs_fail_clearly_and_write_nothing() {
         channels: f.blurry.clone(),
         bit_depth: 8,
         alpha: Some(Plane::filled(16, 12, 0.5)),
+        icc_profile: None,
     };
     write_image(&rgba, &image).unwrap();
     let jpg = f.path("out.jpg");

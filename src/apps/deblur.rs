@@ -126,6 +126,7 @@ pub fn deblur_image(
             channels,
             bit_depth: image.bit_depth,
             alpha: image.alpha.clone(),
+            icc_profile: image.icc_profile.clone(),
         },
         stats,
     ))
