@@ -11,7 +11,7 @@ use dme::{EstimateOptions, Method, Plane, Timings};
     after_long_help = "Solves min_x ‖Bx − y‖² + λ(‖D_h x‖_α^α + ‖D_v x‖_α^α) with B the \
 per-pixel disk blur of the map (IRLS + CG). The output format follows its extension: PNG or \
 TIFF keep the input's bit depth (8 or 16) and alpha channel; JPEG (quality 95) is 8-bit and \
-refuses an input with alpha.\n\nExamples:\n  dme deblur photo.png -o sharp.png                 (estimates the map first)\n  \
+refuses an input with alpha; every format keeps the input's ICC colour profile.\n\nExamples:\n  dme deblur photo.png -o sharp.png                 (estimates the map first)\n  \
 dme deblur photo.png --map map.exr -o sharp.png --timings\n  \
 dme deblur photo.jpg -o sharp.jpg"
 )]
