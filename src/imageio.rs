@@ -90,10 +90,9 @@ pub fn load_image(path: &Path) -> Result<ColorImage> {
     let orientation = decoder
         .orientation()
         .unwrap_or(image::metadata::Orientation::NoTransforms);
-    let format = reader_format;
     let icc = decoder.icc_profile().ok().flatten().or_else(|| {
         // image 0.25's TIFF decoder answers None even when the tag is there.
-        (format == Some(image::ImageFormat::Tiff))
+        (reader_format == Some(image::ImageFormat::Tiff))
             .then(|| tiff_icc_profile(&bytes))
             .flatten()
     });
@@ -114,34 +113,23 @@ pub fn load_image(path: &Path) -> Result<ColorImage> {
         image::ColorType::Rgb32F | image::ColorType::Rgba32F => 16,
         _ => 8,
     };
-    let channels = if img.color().has_color() {
-        let rgb = img.to_rgb32f();
-        let mut planes = vec![Plane::new(w, h), Plane::new(w, h), Plane::new(w, h)];
-        for (i, px) in rgb.pixels().enumerate() {
-            for c in 0..3 {
-                planes[c].data[i] = px.0[c].clamp(0.0, 1.0);
-            }
-        }
-        planes
-    } else {
-        let l = img.to_luma32f();
-        vec![Plane::from_vec(
-            w,
-            h,
-            l.into_raw()
-                .into_iter()
-                .map(|v| v.clamp(0.0, 1.0))
-                .collect(),
-        )]
+    // One conversion to floats, with alpha (L, LA, RGB or RGBA), split into planes.
+    let colours = if img.color().has_color() { 3 } else { 1 };
+    let has_alpha = img.color().has_alpha();
+    let samples = match (colours, has_alpha) {
+        (3, true) => img.to_rgba32f().into_raw(),
+        (3, false) => img.to_rgb32f().into_raw(),
+        (_, true) => img.to_luma_alpha32f().into_raw(),
+        (_, false) => img.to_luma32f().into_raw(),
     };
-    let alpha = img.color().has_alpha().then(|| {
-        let la = img.to_luma_alpha32f();
-        Plane::from_vec(
-            w,
-            h,
-            la.pixels().map(|px| px.0[1].clamp(0.0, 1.0)).collect(),
-        )
-    });
+    drop(img);
+    let stride = colours + usize::from(has_alpha);
+    let plane = |c: usize| {
+        let data = samples.iter().skip(c).step_by(stride);
+        Plane::from_vec(w, h, data.map(|v| v.clamp(0.0, 1.0)).collect())
+    };
+    let channels: Vec<Plane> = (0..colours).map(plane).collect();
+    let alpha = has_alpha.then(|| plane(colours));
     // An ICC header names its colour space at bytes 16..20.
     let space = if channels.len() == 3 {
         b"RGB "
@@ -335,29 +323,38 @@ pub const JPEG_QUALITY: u8 = 95;
 /// alpha is refused there rather than silently losing it.
 pub fn write_image(path: &Path, image: &ColorImage) -> Result<()> {
     let format = check_writable(path, image)?;
-    let mut img = photo_image(path, image)?;
-    if format == PhotoFormat::Jpeg {
-        img = if image.is_grey() {
-            image::DynamicImage::ImageLuma8(img.to_luma8())
-        } else {
-            image::DynamicImage::ImageRgb8(img.to_rgb8())
-        };
-    }
+    // JPEG holds 8 bits and no alpha (refused above).
+    let bits = match format {
+        PhotoFormat::Jpeg => 8,
+        _ => image.bit_depth,
+    };
+    let mut planes: Vec<&Plane> = image.channels.iter().take(3).collect();
+    planes.extend(&image.alpha);
+    let img = planes_image(path, &planes, bits)?;
+    write_encoded(path, &img, format, image.icc_profile.clone())
+}
+
+/// Encode in memory (the TIFF encoder wants `Seek`), embedding `icc` if given, then write
+/// atomically.
+fn write_encoded(
+    path: &Path,
+    img: &image::DynamicImage,
+    format: PhotoFormat,
+    icc: Option<Vec<u8>>,
+) -> Result<()> {
     let failed = |e: &dyn std::fmt::Display| DmeError::output(path, e.to_string());
     write_atomic(path, |w| {
-        // Encoded in memory: the TIFF encoder wants `Seek`.
         let mut buf = std::io::Cursor::new(Vec::new());
-        let icc = image.icc_profile.clone();
         match format {
             PhotoFormat::Png => {
-                encode_with_profile(image::codecs::png::PngEncoder::new(&mut buf), &img, icc)
+                encode_with_profile(image::codecs::png::PngEncoder::new(&mut buf), img, icc)
             }
             PhotoFormat::Tiff => {
-                encode_with_profile(image::codecs::tiff::TiffEncoder::new(&mut buf), &img, icc)
+                encode_with_profile(image::codecs::tiff::TiffEncoder::new(&mut buf), img, icc)
             }
             PhotoFormat::Jpeg => encode_with_profile(
                 image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, JPEG_QUALITY),
-                &img,
+                img,
                 icc,
             ),
         }
@@ -391,13 +388,6 @@ pub fn check_writable(path: &Path, image: &ColorImage) -> Result<PhotoFormat> {
         ));
     }
     Ok(format)
-}
-
-/// The photograph's planes (grey or RGB, then alpha) as one image at its bit depth.
-fn photo_image(path: &Path, image: &ColorImage) -> Result<image::DynamicImage> {
-    let mut planes: Vec<&Plane> = image.channels.iter().take(3).collect();
-    planes.extend(&image.alpha);
-    planes_image(path, &planes, image.bit_depth)
 }
 
 /// 1 to 4 planes of one size in [0, 1], interleaved as L, LA, RGB or RGBA at 8 or 16 bits.
@@ -466,18 +456,7 @@ where
 }
 
 fn write_png(path: &Path, img: &image::DynamicImage) -> Result<()> {
-    write_encoded(path, img, image::ImageFormat::Png)
-}
-
-/// Encode in memory (the encoders want `Seek`), then write atomically.
-fn write_encoded(path: &Path, img: &image::DynamicImage, format: image::ImageFormat) -> Result<()> {
-    write_atomic(path, |w| {
-        let mut buf = Vec::new();
-        img.write_to(&mut std::io::Cursor::new(&mut buf), format)
-            .map_err(|e| DmeError::output(path, e.to_string()))?;
-        w.write_all(&buf)
-            .map_err(|e| DmeError::output(path, e.to_string()))
-    })
+    write_encoded(path, img, PhotoFormat::Png, None)
 }
 
 /// Read a defocus map written by [`write_map`] (or any single-channel EXR, 16-bit PNG, npy).
