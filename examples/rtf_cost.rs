@@ -11,9 +11,13 @@ fn main() {
         None => dme::rtf::Model::embedded(false).unwrap(),
     };
     let reps: usize = a.get(4).map_or(5, |r| r.parse().unwrap());
-    let base =
-        dme::rtf::data::cached_base_inputs(Path::new(&a[1]), Some(Path::new(&a[2])), &model.config)
-            .unwrap();
+    let base = dme::rtf::data::cached_base_inputs(
+        Path::new(&a[1]),
+        "probe",
+        Some(Path::new(&a[2])),
+        &model.config,
+    )
+    .unwrap();
     let mut times = Vec::new();
     for _ in 0..reps {
         let t = Instant::now();

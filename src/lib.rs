@@ -11,6 +11,7 @@
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
 pub mod apps;
+pub mod batch;
 pub mod blur;
 pub mod dataset;
 pub mod edge;
@@ -29,6 +30,19 @@ pub mod tiling;
 pub mod timings;
 
 pub use error::{DmeError, Result};
+
+/// Where dme caches what it can rebuild (the bundled realistic set, training features):
+/// `$XDG_CACHE_HOME/dme`, else `~/.cache/dme`, else the system temporary folder.
+pub fn cache_root() -> std::path::PathBuf {
+    use std::path::PathBuf;
+    if let Some(x) = std::env::var_os("XDG_CACHE_HOME").filter(|v| !v.is_empty()) {
+        return PathBuf::from(x).join("dme");
+    }
+    if let Some(h) = std::env::var_os("HOME").filter(|v| !v.is_empty()) {
+        return PathBuf::from(h).join(".cache").join("dme");
+    }
+    std::env::temp_dir().join("dme-cache")
+}
 pub use pipeline::{estimate, EstimateOptions, Method};
 pub use plane::Plane;
 pub use timings::Timings;

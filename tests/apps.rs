@@ -163,6 +163,7 @@ fn deblur_keeps_the_colour_profile() {
         bit_depth: 8,
         alpha: None,
         icc_profile: Some(profile.clone()),
+        truncated: false,
     };
     write_image(&input, &image).unwrap();
     assert_eq!(
@@ -182,6 +183,7 @@ fn deblur_keeps_the_colour_profile() {
         bit_depth: 8,
         alpha: None,
         icc_profile: Some(profile),
+        truncated: false,
     };
     write_image(&grey, &image).unwrap();
     assert_eq!(load_image(&grey).unwrap().icc_profile, None);
@@ -200,6 +202,7 @@ fn deblur_keeps_the_alpha_channel_unchanged() {
             bit_depth: bits,
             alpha: Some(alpha.clone()),
             icc_profile: None,
+            truncated: false,
         };
         write_image(&input, &image).unwrap();
         let out = f.path(&format!("out-{channels}-{bits}.png"));
@@ -263,6 +266,7 @@ fn deblur_bad_inputs_fail_clearly_and_write_nothing() {
         bit_depth: 8,
         alpha: Some(Plane::filled(16, 12, 0.5)),
         icc_profile: None,
+        truncated: false,
     };
     write_image(&rgba, &image).unwrap();
     let jpg = f.path("out.jpg");
@@ -281,7 +285,7 @@ fn deblur_bad_inputs_fail_clearly_and_write_nothing() {
         &out,
         &["--in-focus-blur=7"],
     );
-    assert_failed_without_output(&o, &out, &["in-focus blur"]);
+    assert_failed_without_output(&o, &out, &["--in-focus-blur"]);
 }
 
 #[test]

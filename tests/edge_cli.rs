@@ -30,7 +30,7 @@ fn edge_methods_write_full_maps_in_range() {
             .output()
             .unwrap();
         assert!(run.status.success(), "{method}: {run:?}");
-        let map = dme::imageio::read_map(&out).unwrap();
+        let map = dme::imageio::read_map(&out, Default::default()).unwrap();
         assert_eq!((map.width, map.height), (64, 48), "{method}");
         assert!(
             map.data

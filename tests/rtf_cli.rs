@@ -7,12 +7,26 @@ use dme::dataset::manifest::MANIFEST_VERSION;
 use dme::dataset::{Dataset, Entry, Manifest};
 use dme::Plane;
 
-fn dme() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_dme"))
+/// The binary, with its cache in `cache` (not the user's).
+fn dme_cached(cache: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_dme"));
+    c.env("XDG_CACHE_HOME", cache);
+    c
 }
 
-/// Four 48×48 images of uniform blur (textured stripes) with their ground truth.
+fn dme() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_dme"));
+    c.env(
+        "XDG_CACHE_HOME",
+        std::env::temp_dir().join("dme-test-cache"),
+    );
+    c
+}
+
+/// Four 48×48 images of uniform blur (textured stripes) with their ground truth, in `dir`
+/// (created).
 fn tiny_dataset(dir: &Path) {
+    std::fs::create_dir_all(dir).unwrap();
     let mut entries = Vec::new();
     for i in 0..4 {
         let r = 1.0 + i as f32;
@@ -44,9 +58,11 @@ fn tiny_dataset(dir: &Path) {
 #[test]
 fn train_writes_a_loadable_model_and_caches_features() {
     let dir = tempfile::tempdir().unwrap();
-    tiny_dataset(dir.path());
+    let set = dir.path().join("set");
+    tiny_dataset(&set);
+    let cache = dir.path().join("cache");
     let out = dir.path().join("tiny.rtf");
-    let o = dme()
+    let o = dme_cached(&cache)
         .args([
             "train",
             "--preset",
@@ -57,7 +73,7 @@ fn train_writes_a_loadable_model_and_caches_features() {
             "3",
             "--dataset",
         ])
-        .arg(dir.path())
+        .arg(&set)
         .arg("-o")
         .arg(&out)
         .output()
@@ -68,7 +84,12 @@ fn train_writes_a_loadable_model_and_caches_features() {
     let model = dme::rtf::Model::load(&out).unwrap();
     assert_eq!(model.config.train.seed, 3);
     assert_eq!(model.config.train.depth, 1);
-    assert!(dir.path().join(".dme-cache").read_dir().unwrap().count() >= 4);
+    let features = cache.join("dme").join("features");
+    assert!(features.read_dir().unwrap().count() >= 4);
+    assert!(
+        !set.join(".dme-cache").exists(),
+        "the dataset is read-only to train"
+    );
 
     // One more stage on top of it (a real run would use a fresh dataset).
     let two = dir.path().join("two.rtf");
@@ -76,7 +97,7 @@ fn train_writes_a_loadable_model_and_caches_features() {
         .args(["train", "--depth", "1", "--on-top-of"])
         .arg(&out)
         .arg("--dataset")
-        .arg(dir.path())
+        .arg(&set)
         .arg("-o")
         .arg(&two)
         .output()
@@ -93,7 +114,7 @@ fn train_writes_a_loadable_model_and_caches_features() {
         .args(["train", "--preset", "paper", "--on-top-of"])
         .arg(&out)
         .arg("--dataset")
-        .arg(dir.path())
+        .arg(&set)
         .arg("-o")
         .arg(dir.path().join("never.rtf"))
         .output()
@@ -118,7 +139,8 @@ fn train_refuses_bad_input_without_partial_output() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("missing"));
     assert!(!out.exists());
 
-    tiny_dataset(dir.path());
+    let set = dir.path().join("set");
+    tiny_dataset(&set);
     let o = dme()
         .args([
             "train",
@@ -128,7 +150,7 @@ fn train_refuses_bad_input_without_partial_output() {
             "4",
             "--dataset",
         ])
-        .arg(dir.path())
+        .arg(&set)
         .arg("-o")
         .arg(&out)
         .output()

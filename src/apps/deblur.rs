@@ -89,23 +89,65 @@ impl Default for DeblurConfig {
 impl DeblurConfig {
     /// Refuse settings the solver cannot use (callers may check before estimating a map).
     pub fn validate(&self) -> Result<()> {
-        let ok = self.lambda >= 0.0
-            && self.lambda.is_finite()
-            && self.alpha > 0.0
-            && self.alpha <= 2.0
-            && self.weight_floor > 0.0
-            && self.irls_passes >= 1
-            && self.cg_tolerance > 0.0
-            && (0.0..=MAX_RADIUS as f32).contains(&self.in_focus_blur);
-        if ok {
-            Ok(())
-        } else {
-            Err(DmeError::Config(format!(
-                "deblurring needs λ ≥ 0, 0 < α ≤ 2, floor > 0, ≥ 1 pass, tolerance > 0, 0 ≤ in-focus blur ≤ {MAX_RADIUS} px: {self:?}"
-            )))
+        self.check()
+            .map_err(|(field, rule)| DmeError::Config(format!("deblurring {field} {rule}")))
+    }
+
+    /// The first setting out of its range, as (field name, "= value: must be …").
+    pub fn check(&self) -> std::result::Result<(), (&'static str, String)> {
+        fn within<T: PartialOrd + std::fmt::Display + Copy>(
+            field: &'static str,
+            v: T,
+            lo: T,
+            hi: T,
+            open_low: bool,
+        ) -> std::result::Result<(), (&'static str, String)> {
+            let low_ok = if open_low { v > lo } else { v >= lo };
+            if low_ok && v <= hi {
+                Ok(())
+            } else {
+                let bracket = if open_low { "(" } else { "[" };
+                Err((field, format!("= {v}: must be in {bracket}{lo}, {hi}]")))
+            }
         }
+        let finite = |field: &'static str, v: f32| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err((field, format!("= {v}: must be a finite number")))
+            }
+        };
+        finite("lambda", self.lambda)?;
+        within("lambda", self.lambda, 0.0, 1.0, false)?;
+        finite("alpha", self.alpha)?;
+        within("alpha", self.alpha, 0.0, 2.0, true)?;
+        finite("weight_floor", self.weight_floor)?;
+        within("weight_floor", self.weight_floor, 0.0, 1.0, true)?;
+        within("irls_passes", self.irls_passes, 1, 20, false)?;
+        within(
+            "cg_max_iterations",
+            self.cg_max_iterations,
+            1,
+            10_000,
+            false,
+        )?;
+        finite("cg_tolerance", self.cg_tolerance)?;
+        within("cg_tolerance", self.cg_tolerance, 0.0, 1.0, true)?;
+        within("map_erosion", self.map_erosion, 0, MAX_EROSION, false)?;
+        finite("in_focus_blur", self.in_focus_blur)?;
+        within(
+            "in_focus_blur",
+            self.in_focus_blur,
+            0.0,
+            MAX_RADIUS as f32,
+            false,
+        )?;
+        Ok(())
     }
 }
+
+/// Largest map erosion half-width: beyond it the blur is the minimum of most of the image.
+pub const MAX_EROSION: usize = 20;
 
 /// What the solver did: CG iterations of every IRLS pass.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -127,6 +169,7 @@ pub fn deblur_image(
             bit_depth: image.bit_depth,
             alpha: image.alpha.clone(),
             icc_profile: image.icc_profile.clone(),
+            truncated: image.truncated,
         },
         stats,
     ))

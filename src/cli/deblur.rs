@@ -66,6 +66,8 @@ pub struct MapSource {
     /// Model file for the rtf/full methods (default: the model shipped inside dme).
     #[arg(long)]
     model: Option<PathBuf>,
+    #[command(flatten)]
+    pub read: super::ReadArgs,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -82,10 +84,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         in_focus_blur: args.in_focus_blur,
         ..DeblurConfig::default()
     };
-    cfg.validate()?;
+    check_deblur_flags(&cfg, "")?;
+    args.source.check_output(&args.output, "deblurred image")?;
     let mut timings = Timings::default();
     let input = &args.source.input;
-    let image = timings.time("load", || dme::imageio::load_image(input))?;
+    let image = timings.time("load", || args.source.read.load(input))?;
     dme::imageio::check_writable(&args.output, &image)?;
     let map = args.source.obtain_map(&image, &mut timings)?;
     let (sharp, stats) = timings
@@ -103,6 +106,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The deblurring settings, refused with the name of the flag that set the first bad one
+/// (`prefix` is "deblur-" for `dme eval`'s flags).
+pub(super) fn check_deblur_flags(cfg: &DeblurConfig, prefix: &str) -> anyhow::Result<()> {
+    if let Err((field, rule)) = cfg.check() {
+        let flag = match (field, prefix) {
+            ("irls_passes", _) => "passes",
+            ("cg_max_iterations", "") => "cg-iterations",
+            ("map_erosion", _) => "erosion",
+            ("in_focus_blur", _) => "in-focus-blur",
+            ("cg_tolerance", _) => "cg-tolerance",
+            (f, _) => f,
+        };
+        bail!("--{prefix}{flag} {rule}");
+    }
+    Ok(())
+}
+
 pub(super) fn require_png(path: &Path) -> anyhow::Result<()> {
     if dme::imageio::lowercase_extension(path).as_deref() != Some("png") {
         bail!(
@@ -114,7 +134,26 @@ pub(super) fn require_png(path: &Path) -> anyhow::Result<()> {
 }
 
 impl MapSource {
-    /// The map from `--map` (checked against the image size) or estimated with the chosen method.
+    /// Refuse `output` if it is the photograph, the map or the model.
+    pub(super) fn check_output(&self, output: &Path, role: &str) -> anyhow::Result<()> {
+        let mut guard = dme::imageio::Protected::new();
+        guard.input(&self.input, "input photograph");
+        if let Some(m) = &self.map {
+            guard.input(m, "map");
+        }
+        if let Some(m) = &self.model {
+            guard.input(m, "model");
+        }
+        dme::imageio::check_output_path(output)?;
+        guard.check_output(output, role)?;
+        if self.map.is_some() && (self.method.is_some() || self.model.is_some()) {
+            bail!("--map gives the map: --method and --model are for estimating one instead");
+        }
+        Ok(())
+    }
+
+    /// The map from `--map` (checked as a map of the image's size, from its header before
+    /// its pixels) or estimated with the chosen method.
     pub(super) fn obtain_map(
         &self,
         image: &dme::imageio::ColorImage,
@@ -122,36 +161,11 @@ impl MapSource {
     ) -> anyhow::Result<Plane> {
         let input = &self.input;
         if let Some(path) = &self.map {
-            let map = timings.time("load map", || dme::imageio::read_map(path))?;
-            if map.width != image.width() || map.height != image.height() {
-                bail!(
-                    "{}: the map is {}×{} but the image {} is {}×{}",
-                    path.display(),
-                    map.width,
-                    map.height,
-                    input.display(),
-                    image.width(),
-                    image.height()
-                );
-            }
-            return Ok(map);
+            let check = dme::imageio::MapCheck::of_size(image.width(), image.height());
+            return Ok(timings.time("load map", || dme::imageio::read_map(path, check))?);
         }
         let method = self.method.unwrap_or_else(super::estimate::default_method);
-        let model = if method.needs_model() {
-            let model = match &self.model {
-            Some(p) => dme::rtf::Model::load(p)?,
-            None => dme::rtf::Model::embedded(method == Method::Full).with_context(
-                || {
-                    format!(
-                        "method '{method}' needs a trained model and none is built in: pass --model or --map"
-                    )
-                },
-            )?,
-        };
-            Some(model)
-        } else {
-            None
-        };
+        let model = super::estimate::load_model(method, self.model.as_deref())?;
         let luminance = image.luminance();
         let map = dme::estimate(
             &luminance,

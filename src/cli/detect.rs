@@ -29,8 +29,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&args.beta) {
         bail!("--beta {} is outside [0, 1]", args.beta);
     }
+    args.source.check_output(&args.output, "mask")?;
     let mut timings = Timings::default();
-    let image = dme::imageio::load_image(&args.source.input)?;
+    let image = args.source.read.load(&args.source.input)?;
     let map = args.source.obtain_map(&image, &mut timings)?;
     let mask = dme::apps::detection_mask(&map, args.beta);
     dme::apps::detect::write_mask(&args.output, &mask)?;

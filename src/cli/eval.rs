@@ -110,15 +110,12 @@ fn parse_method_list(s: &str) -> Result<MethodList, String> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let options = args.likelihood.options();
-    if let Some(json) = &args.json {
-        // Fail before the (long) evaluation, not after it.
-        let parent = json.parent().filter(|p| !p.as_os_str().is_empty());
-        if parent.is_some_and(|p| !p.is_dir()) {
-            bail!("{}: cannot write: no such directory", json.display());
-        }
-    }
     let sets = dataset_dirs(&args)?;
     let (methods, models) = methods_and_models(&args)?;
+    check_outputs(&args, &sets)?;
+    if args.deblur {
+        super::deblur::check_deblur_flags(&deblur_config(&args), "deblur-")?;
+    }
     let split = match args.split.as_deref() {
         Some("all") => None,
         Some(s) => Some(s.to_string()),
@@ -187,16 +184,8 @@ fn run_applications(
             let opts = DeblurEvalOptions {
                 split: split.clone(),
                 include_true_map: true,
-                deblur: dme::apps::DeblurConfig {
-                    map_erosion: args.deblur_erosion,
-                    in_focus_blur: args.deblur_in_focus_blur,
-                    lambda: args.deblur_lambda,
-                    irls_passes: args.deblur_passes,
-                    cg_tolerance: args.deblur_cg_tolerance,
-                    ..Default::default()
-                },
+                deblur: deblur_config(args),
             };
-            opts.deblur.validate()?;
             let report = deblur_evaluation(&dataset, &maps, methods, &opts)?;
             println!("{title}: deblurring, PSNR/SSIM against the sharp images\n");
             print!("{}", report.table());
@@ -235,6 +224,49 @@ fn run_applications(
             w.write_all(text.as_bytes())
                 .map_err(|e| dme::DmeError::output(path, e.to_string()))
         })?;
+    }
+    Ok(())
+}
+
+fn deblur_config(args: &Args) -> dme::apps::DeblurConfig {
+    dme::apps::DeblurConfig {
+        map_erosion: args.deblur_erosion,
+        in_focus_blur: args.deblur_in_focus_blur,
+        lambda: args.deblur_lambda,
+        irls_passes: args.deblur_passes,
+        cg_tolerance: args.deblur_cg_tolerance,
+        ..Default::default()
+    }
+}
+
+/// `--json` and `--plot`, checked before the (long) evaluation: their folders exist, and
+/// neither lies inside a dataset evaluated (datasets are read-only to eval) or is a model.
+fn check_outputs(args: &Args, sets: &[(String, PathBuf)]) -> anyhow::Result<()> {
+    let mut guard = dme::imageio::Protected::new();
+    for (_, dir) in sets {
+        guard.folder(dir, "dataset");
+    }
+    if let Some(m) = &args.masks {
+        guard.folder(m, "mask folder");
+    }
+    for m in [&args.model_rtf, &args.model_full].into_iter().flatten() {
+        guard.input(m, "model");
+    }
+    if let Some(json) = &args.json {
+        dme::imageio::check_output_path(json)?;
+        guard.check_output(json, "JSON report")?;
+    }
+    if let Some(plot) = &args.plot {
+        let plots: Vec<PathBuf> = if sets.len() > 1 {
+            sets.iter().map(|(l, _)| suffixed(plot, l)).collect()
+        } else {
+            vec![plot.clone()]
+        };
+        super::deblur::require_png(plot)?;
+        for p in plots {
+            dme::imageio::check_output_path(&p)?;
+            guard.check_output(&p, "plot")?;
+        }
     }
     Ok(())
 }
@@ -285,18 +317,18 @@ fn methods_and_models(args: &Args) -> anyhow::Result<(Vec<Method>, Models)> {
         None if args.realistic => Method::ALL.to_vec(),
         None => vec![Method::Ml1, Method::Ml],
     };
-    let load = |path: &Option<PathBuf>, with_basis: bool| -> anyhow::Result<Option<Model>> {
+    let load = |path: &Option<PathBuf>, method: Method| -> anyhow::Result<Option<Model>> {
         match path {
-            Some(p) => Ok(Some(Model::load(p)?)),
-            None => Ok(Model::embedded(with_basis)),
+            Some(p) => super::estimate::load_model(method, Some(p)),
+            None => Ok(Model::embedded(method == Method::Full)),
         }
     };
     let mut models = Models::default();
     if wanted.contains(&Method::Rtf) {
-        models.rtf = load(&args.model_rtf, false)?;
+        models.rtf = load(&args.model_rtf, Method::Rtf)?;
     }
     if wanted.contains(&Method::Full) {
-        models.full = load(&args.model_full, true)?;
+        models.full = load(&args.model_full, Method::Full)?;
     }
     let mut methods = Vec::new();
     for m in wanted {

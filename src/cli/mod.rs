@@ -46,6 +46,7 @@ pub fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
+    dme::imageio::remove_in_progress_on_interrupt();
     let result = match cli.command {
         Command::Estimate(a) => estimate::run(a),
         Command::Synth(a) => synth::run(a),
@@ -71,18 +72,87 @@ pub fn parse_methods(s: &str) -> Result<Vec<dme::Method>, String> {
         .collect()
 }
 
+/// Limits of what reading a photograph may cost (`estimate`, `deblur`, `detect`).
+#[derive(clap::Args, Clone, Copy)]
+pub struct ReadArgs {
+    /// Largest photograph accepted, in megapixels (checked from the file's header).
+    #[arg(long, value_name = "MP", default_value_t = 200.0, value_parser = parse_max_pixels)]
+    max_pixels: f64,
+    /// Decode a JPEG whose data ends early (its missing part grey) instead of refusing it.
+    #[arg(long)]
+    allow_truncated: bool,
+}
+
+fn parse_max_pixels(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if !(0.001..=10_000.0).contains(&v) {
+        return Err(format!("{v} MP is outside [0.001, 10000]"));
+    }
+    Ok(v)
+}
+
+impl ReadArgs {
+    pub fn options(&self) -> dme::imageio::ReadOptions {
+        dme::imageio::ReadOptions {
+            max_pixels: (self.max_pixels * 1e6).round() as u64,
+            allow_truncated: self.allow_truncated,
+        }
+    }
+
+    /// Load a photograph within these limits, warning when a truncated JPEG was decoded.
+    pub fn load(&self, path: &std::path::Path) -> dme::Result<dme::imageio::ColorImage> {
+        let image = dme::imageio::load_image_with(path, &self.options())?;
+        if image.truncated {
+            eprintln!(
+                "warning: {}: JPEG data ends early; its missing part is grey and its map \
+                 meaningless there",
+                path.display()
+            );
+        }
+        Ok(image)
+    }
+}
+
 /// The likelihood settings the ML methods take from the command line (`estimate`, `eval`).
 #[derive(clap::Args)]
 pub struct LikelihoodArgs {
-    /// Likelihood window size N (ML methods; a model carries its own).
-    #[arg(long, default_value_t = 41)]
+    /// Likelihood window size N, odd, 5-201 (ML methods; a model carries its own).
+    #[arg(long, default_value_t = 41, value_parser = parse_window)]
     window: usize,
-    /// Radius grid step of the likelihood (ML methods).
-    #[arg(long, default_value_t = 0.1)]
+    /// Radius grid step of the likelihood, 0.01-1 px (ML methods).
+    #[arg(long, default_value_t = 0.1, value_parser = parse_r_step)]
     r_step: f32,
-    /// Noise σ on [0, 1] intensities (default: estimated from each image).
-    #[arg(long)]
+    /// Noise σ on [0, 1] intensities, 0-0.5 (default: estimated from each image).
+    #[arg(long, value_parser = parse_noise_sigma)]
     noise_sigma: Option<f32>,
+}
+
+fn parse_window(s: &str) -> Result<usize, String> {
+    let v: usize = s
+        .parse()
+        .map_err(|_| format!("'{s}' is not a whole number"))?;
+    let (lo, hi) = dme::likelihood::WINDOW_RANGE;
+    if !(lo..=hi).contains(&v) || v.is_multiple_of(2) {
+        return Err(format!("{v} is not an odd number in {lo}-{hi}"));
+    }
+    Ok(v)
+}
+
+fn parse_r_step(s: &str) -> Result<f32, String> {
+    let v: f32 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    let (lo, hi) = dme::likelihood::R_STEP_RANGE;
+    if !(lo..=hi).contains(&v) {
+        return Err(format!("{v} is outside {lo}-{hi} px"));
+    }
+    Ok(v)
+}
+
+fn parse_noise_sigma(s: &str) -> Result<f32, String> {
+    let v: f32 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if !(0.0..=0.5).contains(&v) {
+        return Err(format!("{v} is outside 0-0.5"));
+    }
+    Ok(v)
 }
 
 impl LikelihoodArgs {

@@ -19,16 +19,16 @@ dme synth --out big/ --sources ../shared/data/sharp --train 4000 --test 200\n  \
 dme synth --out realistic/ --realistic"
 )]
 pub struct Args {
-    /// Output folder (created if needed).
+    /// Output folder: new, or empty (never written over; created when complete).
     #[arg(long)]
     out: PathBuf,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Number of images.
+    /// Number of images (at most 100000).
     #[arg(long, default_value_t = 125)]
     count: usize,
-    /// Side of the square images, in pixels.
+    /// Side of the square images, in pixels (16-4096).
     #[arg(long, default_value_t = 239)]
     size: usize,
     /// Fraction of the images in the test split (stratified by map kind).
@@ -67,13 +67,28 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // The set is written under a temporary name and renamed into place when complete: an
+    // interrupted or failed run (a full disk) leaves no half dataset. It never goes into a
+    // folder that has files, nor inside the folder it takes its sources from.
+    let mut guard = dme::imageio::Protected::new();
+    for src in [&args.sources, &args.lightfield].into_iter().flatten() {
+        guard.folder(src, "source folder");
+    }
+    guard.check_output(&args.out, "dataset")?;
+    let out = dme::imageio::AtomicDir::create(&args.out)?;
+    run_into(&args, out.path())?;
+    out.commit()?;
+    Ok(())
+}
+
+fn run_into(args: &Args, dir: &std::path::Path) -> anyhow::Result<()> {
     if args.realistic {
         let opts = RealisticOptions {
             seed: args.seed,
             lightfield_dir: args.lightfield.clone(),
             ..Default::default()
         };
-        write_realistic_set(&args.out, &opts, true)?;
+        write_realistic_set(dir, &opts, true)?;
         eprintln!(
             "wrote {}/clean and {}/noisy",
             args.out.display(),
@@ -82,7 +97,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     let (count, test_count) = match (args.train, args.test) {
-        (Some(tr), Some(te)) => (tr + te, te),
+        (Some(tr), Some(te)) => match tr.checked_add(te) {
+            Some(n) => (n, te),
+            None => bail!("--train {tr} plus --test {te} is too many images"),
+        },
         (Some(tr), None) => {
             if tr > args.count {
                 bail!("--train {tr} exceeds --count {}", args.count);
@@ -111,7 +129,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sources: args.sources.clone(),
         ..SynthOptions::default()
     };
-    let manifest = write_synthetic_set(&args.out, &opts, true)?;
+    let manifest = write_synthetic_set(dir, &opts, true)?;
     let tests = manifest
         .entries
         .iter()

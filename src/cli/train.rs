@@ -55,7 +55,8 @@ pub struct Args {
     /// Use at most this many training images (in manifest order).
     #[arg(long)]
     max_images: Option<usize>,
-    /// Do not cache features on disk (DIR/.dme-cache).
+    /// Do not cache features on disk (the cache is `features/` in dme's cache folder,
+    /// `$XDG_CACHE_HOME/dme` or `~/.cache/dme`, keyed by image content and settings).
     #[arg(long)]
     no_cache: bool,
     /// Keep this model's stages and train new ones on top (one more unless --stages says how
@@ -66,6 +67,18 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // The model's name is checked before hours of training, and it may not be anything
+    // training reads.
+    let mut guard = dme::imageio::Protected::new();
+    guard.folder(&args.dataset, "dataset");
+    if let Some(m) = &args.on_top_of {
+        guard.input(m, "base model (--on-top-of)");
+    }
+    if let Some(c) = &args.config {
+        guard.input(c, "configuration (--config)");
+    }
+    dme::imageio::check_output_path(&args.output)?;
+    guard.check_output(&args.output, "model")?;
     let base = args
         .on_top_of
         .as_ref()
@@ -129,7 +142,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         train_entries = keep;
         val_entries = held;
     }
-    let cache_dir = (!args.no_cache).then(|| args.dataset.join(".dme-cache"));
+    let cache_dir = (!args.no_cache).then(rtf::data::default_cache_dir);
     let start = Instant::now();
     let all: Vec<_> = train_entries.iter().chain(&val_entries).collect();
     let bar = ProgressBar::new(all.len() as u64).with_style(
@@ -139,10 +152,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let samples: Vec<TrainSample> = all
         .par_iter()
         .map(|e| -> anyhow::Result<TrainSample> {
-            let cache = cache_dir
-                .as_ref()
-                .map(|d| rtf::data::cache_path(d, &e.id, &cfg));
-            let base = rtf::data::cached_base_inputs(&ds.image_path(e), cache.as_deref(), &cfg)?;
+            let base = rtf::data::cached_base_inputs(
+                &ds.image_path(e),
+                &e.id,
+                cache_dir.as_deref(),
+                &cfg,
+            )?;
             let gt = ds.ground_truth(e)?;
             bar.inc(1);
             Ok(TrainSample {

@@ -107,7 +107,7 @@ impl Dataset {
     }
 
     pub fn ground_truth(&self, e: &Entry) -> Result<Plane> {
-        crate::imageio::read_exr(&self.dir.join(&e.ground_truth))
+        crate::imageio::read_exr(&self.dir.join(&e.ground_truth), Default::default())
     }
 
     /// Write the manifest atomically into `dir`.

@@ -91,6 +91,11 @@ pub struct Feature {
     pub noise_sigma: f32,
 }
 
+/// Window sizes N accepted (odd): beyond 201 the per-pixel cost grows without benefit.
+pub const WINDOW_RANGE: (usize, usize) = (5, 201);
+/// Radius grid steps accepted, px: finer than 0.01 only costs time.
+pub const R_STEP_RANGE: (f32, f32) = (0.01, 1.0);
+
 /// Smallest image side accepted; smaller images are refused (larger ones smaller than the
 /// window are mirror-padded, as at every border).
 pub const MIN_SIDE: usize = 8;
@@ -105,26 +110,38 @@ impl LikelihoodConfig {
     }
 
     pub fn validate(&self) -> Result<()> {
-        if self.window < 5 || self.window.is_multiple_of(2) {
+        let (lo, hi) = WINDOW_RANGE;
+        if !(lo..=hi).contains(&self.window) || self.window.is_multiple_of(2) {
             return Err(DmeError::Config(format!(
-                "window N = {} must be odd and at least 5",
+                "window N = {} must be an odd number in {lo}-{hi}",
                 self.window
             )));
         }
-        let grid_ok = self.r_step > 0.0 && self.r_min >= 0.5 && self.r_max > self.r_min;
+        let (slo, shi) = R_STEP_RANGE;
+        let grid_ok = (slo..=shi).contains(&self.r_step)
+            && self.r_min >= 0.5
+            && self.r_max > self.r_min
+            && self.r_max <= 64.0;
         if !grid_ok {
             return Err(DmeError::Config(format!(
-                "radius grid {}..{} step {} must have 0.5 <= r_min < r_max and step > 0",
+                "radius grid {}..{} step {} must have 0.5 <= r_min < r_max <= 64 and a step \
+                 in {slo}-{shi}",
                 self.r_min, self.r_max, self.r_step
+            )));
+        }
+        if !(1..=16).contains(&self.k) {
+            return Err(DmeError::Config(format!("K = {} must be in 1-16", self.k)));
+        }
+        if !(1..=100).contains(&self.max_iterations) {
+            return Err(DmeError::Config(format!(
+                "max_iterations = {} must be in 1-100",
+                self.max_iterations
             )));
         }
         if self.radii().len() < 2 {
             return Err(DmeError::Config(
                 "the radius grid needs at least two radii".into(),
             ));
-        }
-        if self.k == 0 {
-            return Err(DmeError::Config("K must be at least 1".into()));
         }
         if let Some(s) = self.noise_sigma {
             if s.is_nan() || s < 0.0 || s.is_infinite() {

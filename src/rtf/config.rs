@@ -234,7 +234,20 @@ impl Preset {
     }
 }
 
+/// `value` within `lo..=hi`, or an error naming the configuration field and its range.
+fn in_range<T: PartialOrd + std::fmt::Display>(field: &str, value: T, lo: T, hi: T) -> Result<()> {
+    if value >= lo && value <= hi {
+        Ok(())
+    } else {
+        Err(DmeError::Config(format!(
+            "{field} = {value} is outside its range {lo}-{hi}"
+        )))
+    }
+}
+
 impl RtfConfig {
+    /// Check every field against its documented range (docs/DESIGN.md §5), so that no model
+    /// file or `--config` can make training or inference allocate or run without bound.
     pub fn validate(&self) -> Result<()> {
         if ![1, 3, 5, 7].contains(&self.connectivity) {
             return Err(DmeError::Config(format!(
@@ -242,28 +255,97 @@ impl RtfConfig {
                 self.connectivity
             )));
         }
-        if self.stages == 0 {
-            return Err(DmeError::Config("stages must be at least 1".into()));
-        }
-        if !(self.lambda_min > 0.0 && self.lambda_min < self.lambda_max) {
+        in_range("stages", self.stages, 1, 8)?;
+        if !(self.lambda_min > 0.0 && self.lambda_min < self.lambda_max && self.lambda_max < 1e9) {
             return Err(DmeError::Config(format!(
-                "eigenvalue bounds [{}, {}] must satisfy 0 < min < max",
+                "eigenvalue bounds [{}, {}] must satisfy 0 < min < max < 1e9",
                 self.lambda_min, self.lambda_max
             )));
         }
-        if self.likelihood.k == 0 {
-            return Err(DmeError::Config("the feature needs K ≥ 1".into()));
+        self.likelihood.validate()?;
+        self.validate_edge()?;
+        in_range("cg_tolerance", self.cg_tolerance, 1e-12, 0.5)?;
+        in_range("cg_max_iterations", self.cg_max_iterations, 1, 100_000)?;
+        let stats = self.channels.stats_window;
+        in_range("channels.stats_window", stats, 3, 51)?;
+        if stats.is_multiple_of(2) {
+            return Err(DmeError::Config(format!(
+                "channels.stats_window = {stats} must be odd"
+            )));
         }
-        if self.train.candidates == 0 || self.train.thresholds == 0 {
-            return Err(DmeError::Config(
-                "split search needs ≥ 1 candidate and threshold".into(),
-            ));
+        let t = &self.train;
+        in_range("train.depth", t.depth, 0, 16)?;
+        in_range("train.candidates", t.candidates, 1, 8192)?;
+        in_range("train.thresholds", t.thresholds, 1, 1024)?;
+        in_range("train.min_samples_unary", t.min_samples_unary, 1, 1 << 20)?;
+        in_range(
+            "train.min_samples_pairwise",
+            t.min_samples_pairwise,
+            1,
+            1 << 20,
+        )?;
+        if !(t.split_sample_rate > 0.0 && t.split_sample_rate <= 1.0) {
+            return Err(DmeError::Config(format!(
+                "train.split_sample_rate = {} must be in (0, 1]",
+                t.split_sample_rate
+            )));
         }
-        if !(self.train.split_sample_rate > 0.0 && self.train.split_sample_rate <= 1.0) {
-            return Err(DmeError::Config(
-                "split_sample_rate must be in (0, 1]".into(),
-            ));
+        in_range("train.lbfgs_iterations", t.lbfgs_iterations, 0, 1000)?;
+        in_range(
+            "train.lbfgs_final_iterations",
+            t.lbfgs_final_iterations,
+            0,
+            1000,
+        )?;
+        in_range("train.lbfgs_memory", t.lbfgs_memory, 1, 100)?;
+        in_range("train.cg_tolerance", t.cg_tolerance, 1e-12, 0.5)?;
+        in_range("train.folds", t.folds, 0, 10)?;
+        in_range("train.validation_fraction", t.validation_fraction, 0.0, 0.5)?;
+        Ok(())
+    }
+
+    fn validate_edge(&self) -> Result<()> {
+        let e = &self.edge;
+        let positive = [
+            ("edge.gradient_sigma_small", e.gradient_sigma_small, 20.0),
+            ("edge.gradient_sigma_large", e.gradient_sigma_large, 20.0),
+            ("edge.canny_sigma", e.canny_sigma, 20.0),
+            ("edge.canny_high_threshold", e.canny_high_threshold, 1.0),
+            ("edge.canny_low_ratio", e.canny_low_ratio, 1.0),
+            ("edge.sigma_max", e.sigma_max, 64.0),
+            (
+                "edge.bilateral_spatial_sigma",
+                e.bilateral_spatial_sigma,
+                50.0,
+            ),
+            ("edge.bilateral_range_sigma", e.bilateral_range_sigma, 10.0),
+            (
+                "edge.variance_derivative_sigma",
+                e.variance_derivative_sigma,
+                20.0,
+            ),
+            ("edge.variance_window_sigma", e.variance_window_sigma, 20.0),
+            ("edge.tv_lambda", e.tv_lambda, 100.0),
+            ("edge.matting_epsilon", e.matting_epsilon, 1.0),
+            ("edge.matting_lambda", e.matting_lambda, 1e6),
+            ("edge.solver_tolerance", e.solver_tolerance, 0.5),
+            ("edge.no_edge_radius", e.no_edge_radius, 64.0),
+        ];
+        for (field, v, hi) in positive {
+            if !(v > 0.0 && v <= hi) {
+                return Err(DmeError::Config(format!(
+                    "{field} = {v} must be in (0, {hi}]"
+                )));
+            }
         }
+        in_range("edge.ratio_min", e.ratio_min, 0.0, 100.0)?;
+        in_range("edge.tv_iterations", e.tv_iterations, 0, 100_000)?;
+        in_range(
+            "edge.solver_max_iterations",
+            e.solver_max_iterations,
+            1,
+            1_000_000,
+        )?;
         Ok(())
     }
 }

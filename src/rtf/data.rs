@@ -1,7 +1,7 @@
 //! Inputs of the RTF from an image: feature channels, local statistics, basis maps, and the
 //! per-stage assembly of split channels and basis (SPEC §5 "Channels").
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use super::config::{BasisKind, RtfConfig};
 use crate::error::Result;
@@ -224,8 +224,10 @@ pub fn local_stats(image: &Plane, window: usize) -> Vec<Plane> {
     vec![energy, contrast]
 }
 
-/// The cache file of an image's base inputs: keyed by the settings that produce them.
-pub fn cache_path(cache_dir: &Path, id: &str, cfg: &RtfConfig) -> std::path::PathBuf {
+/// The cache file of an image's base inputs under `cache_dir`: keyed by the settings that
+/// produce them and by the image file's content, so a replaced image is never read from a
+/// stale entry.
+pub fn cache_path(cache_dir: &Path, id: &str, image_bytes: &[u8], cfg: &RtfConfig) -> PathBuf {
     let key = serde_json::json!({
         "likelihood": cfg.likelihood,
         "edge": cfg.edge,
@@ -233,9 +235,14 @@ pub fn cache_path(cache_dir: &Path, id: &str, cfg: &RtfConfig) -> std::path::Pat
         "stats": cfg.channels.local_stats,
         "window": cfg.channels.stats_window,
     });
-    let crc = crc32fast::hash(key.to_string().as_bytes());
+    let settings = crc32fast::hash(key.to_string().as_bytes());
+    let mut content = crc32fast::Hasher::new();
+    content.update(&(image_bytes.len() as u64).to_le_bytes());
+    content.update(image_bytes);
+    let content = content.finalize();
     let safe: String = id
         .chars()
+        .take(64)
         .map(|c| {
             if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
                 c
@@ -244,17 +251,31 @@ pub fn cache_path(cache_dir: &Path, id: &str, cfg: &RtfConfig) -> std::path::Pat
             }
         })
         .collect();
-    cache_dir.join(format!("{safe}-{crc:08x}.bin"))
+    cache_dir.join(format!("{safe}-{settings:08x}-{content:08x}.bin"))
 }
 
-/// Base inputs of a dataset image, read from the on-disk cache when it holds them (the cache
-/// is best effort: an unwritable dataset folder just means recomputing next time).
+/// The default feature cache: `features` in [`crate::cache_root`].
+pub fn default_cache_dir() -> PathBuf {
+    crate::cache_root().join("features")
+}
+
+/// Base inputs of a dataset image, read from the on-disk cache in `cache_dir` when it holds
+/// them (the cache is best effort: an unwritable cache folder just means recomputing).
 pub fn cached_base_inputs(
     image_path: &Path,
-    cache_file: Option<&Path>,
+    id: &str,
+    cache_dir: Option<&Path>,
     cfg: &RtfConfig,
 ) -> Result<BaseInputs> {
-    if let Some(cf) = cache_file {
+    let cache_file = match cache_dir {
+        Some(dir) => {
+            let bytes = std::fs::read(image_path)
+                .map_err(|e| crate::error::DmeError::input(image_path, e.to_string()))?;
+            Some(cache_path(dir, id, &bytes, cfg))
+        }
+        None => None,
+    };
+    if let Some(cf) = &cache_file {
         if let Ok(bytes) = std::fs::read(cf) {
             if let Some(b) = BaseInputs::from_bytes(&bytes) {
                 return Ok(b);
@@ -263,7 +284,7 @@ pub fn cached_base_inputs(
     }
     let image = crate::imageio::load_luminance(image_path)?;
     let base = BaseInputs::compute(&image, cfg, &mut Timings::default())?;
-    if let Some(cf) = cache_file {
+    if let Some(cf) = &cache_file {
         if let Some(dir) = cf.parent() {
             let _ = std::fs::create_dir_all(dir);
         }

@@ -86,8 +86,9 @@ pub fn decode(bytes: &[u8]) -> Result<Model, String> {
         return Err("not a dme RTF model (wrong magic bytes)".into());
     }
     let take = |pos: &mut usize, n: usize| -> Result<&[u8], String> {
-        let s = bytes
-            .get(*pos..*pos + n)
+        let s = pos
+            .checked_add(n)
+            .and_then(|end| bytes.get(*pos..end))
             .ok_or_else(|| "truncated model file".to_string())?;
         *pos += n;
         Ok(s)

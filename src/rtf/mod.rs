@@ -78,6 +78,9 @@ impl Stage {
     }
 }
 
+/// Largest model file read (the shipped ones are under 2 MB).
+pub const MAX_MODEL_BYTES: u64 = 1 << 30;
+
 /// A trained, stacked RTF with the configuration of every stage it needs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Model {
@@ -93,7 +96,17 @@ static EMBEDDED_RTF: Option<&[u8]> = Some(include_bytes!("../../fixtures/models/
 impl Model {
     /// Read a model file; a corrupt, truncated or other-version file is a clear error.
     pub fn load(path: &Path) -> Result<Model> {
-        let bytes = std::fs::read(path).map_err(|e| DmeError::model(path, e.to_string()))?;
+        let bytes = crate::imageio::limits::read_bounded(path, MAX_MODEL_BYTES, "model", |h| {
+            if h.starts_with(file::MAGIC) {
+                Ok(())
+            } else {
+                Err("not a dme RTF model (wrong magic bytes)".into())
+            }
+        })
+        .map_err(|e| match e {
+            DmeError::Input { message, .. } => DmeError::model(path, message),
+            other => other,
+        })?;
         file::decode(&bytes).map_err(|m| DmeError::model(path, m))
     }
 

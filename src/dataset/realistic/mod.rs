@@ -374,17 +374,9 @@ impl SetWriter {
     }
 }
 
-/// The default cache directory of the bundled set: `$XDG_CACHE_HOME/dme/realistic-v1`, else
-/// `~/.cache/dme/realistic-v1`, else the system temporary directory.
+/// The default cache directory of the bundled set: `realistic-v1` in [`crate::cache_root`].
 pub fn default_cache_dir() -> PathBuf {
-    let leaf = format!("realistic-v{SET_VERSION}");
-    if let Some(x) = std::env::var_os("XDG_CACHE_HOME").filter(|v| !v.is_empty()) {
-        return PathBuf::from(x).join("dme").join(leaf);
-    }
-    if let Some(h) = std::env::var_os("HOME").filter(|v| !v.is_empty()) {
-        return PathBuf::from(h).join(".cache").join("dme").join(leaf);
-    }
-    std::env::temp_dir().join("dme-cache").join(leaf)
+    crate::cache_root().join(format!("realistic-v{SET_VERSION}"))
 }
 
 /// What a complete cached set must have been built from.

@@ -203,6 +203,11 @@ pub fn make_sample(
     })
 }
 
+/// Most images in one synthetic dataset.
+pub const MAX_COUNT: usize = 100_000;
+/// Largest side of a synthetic image.
+pub const MAX_SIZE: usize = 4096;
+
 fn validate(opts: &SynthOptions) -> Result<()> {
     if opts.count == 0 {
         return Err(DmeError::Config(
@@ -215,9 +220,15 @@ fn validate(opts: &SynthOptions) -> Result<()> {
             opts.test_count, opts.count
         )));
     }
-    if opts.size < 16 {
+    if opts.count > MAX_COUNT {
         return Err(DmeError::Config(format!(
-            "image size {} is too small (at least 16)",
+            "{} images requested: at most {MAX_COUNT} per dataset",
+            opts.count
+        )));
+    }
+    if !(16..=MAX_SIZE).contains(&opts.size) {
+        return Err(DmeError::Config(format!(
+            "image size {} is outside 16-{MAX_SIZE} pixels",
             opts.size
         )));
     }

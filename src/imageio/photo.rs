@@ -1,18 +1,16 @@
-//! Image input (PNG, JPEG, TIFF; 8/16 bit; grey, RGB, RGBA) → planes in [0, 1], and the map
-//! writers (`.exr` float channel `Y`, `.png` 16-bit radius × 1000, `.npy` float32). Every file is
-//! written to a temporary file beside its target and renamed, so a failure leaves nothing behind.
+//! Photographs in (PNG, JPEG, TIFF; 8/16 bit; grey, RGB, RGBA; EXIF orientation applied) as
+//! planes in [0, 1], and photographs out in the format of the output's extension.
 
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::io::Write;
+use std::path::Path;
 
+use super::limits::{read_bounded, ReadOptions};
+use super::{atomic::write_atomic, io_reason, lowercase_extension};
 use crate::error::{DmeError, Result};
 use crate::plane::Plane;
 
-/// Scale of the 16-bit PNG map encoding: a stored value v means radius v / 1000 pixels.
-pub const PNG_MAP_SCALE: f32 = 1000.0;
-
-/// Largest image side accepted; beyond it we refuse rather than exhaust memory.
-pub const MAX_SIDE: u32 = 30_000;
+/// Largest image side accepted by the decoders, whatever the pixel limit.
+pub const MAX_SIDE: u32 = 100_000;
 
 /// A decoded photograph: one plane (grey) or three (R, G, B), values in [0, 1].
 #[derive(Clone, Debug)]
@@ -27,6 +25,9 @@ pub struct ColorImage {
     /// profile for colour, a grey one for grey; a CMYK file's profile does not), so that a
     /// written result shows the same colours.
     pub icc_profile: Option<Vec<u8>>,
+    /// The file was a JPEG whose data ends early, decoded anyway
+    /// ([`ReadOptions::allow_truncated`]); its missing part is grey.
+    pub truncated: bool,
 }
 
 impl ColorImage {
@@ -40,7 +41,7 @@ impl ColorImage {
         self.channels.len() == 1
     }
 
-    /// Rec.601 luminance of the stored (sRGB-encoded) values, no linearisation (SPEC "Units").
+    /// Rec.601 luminance of the stored (sRGB-encoded) values, no linearisation.
     pub fn luminance(&self) -> Plane {
         if self.channels.len() == 1 {
             return self.channels[0].clone();
@@ -60,31 +61,57 @@ impl ColorImage {
     }
 }
 
-/// Decode an image file. Alpha is kept aside in [`ColorImage::alpha`] (the map describes the
-/// photographed scene).
-pub fn load_image(path: &Path) -> Result<ColorImage> {
-    let bytes = std::fs::read(path).map_err(|e| DmeError::input(path, io_reason(&e)))?;
-    if bytes.is_empty() {
-        return Err(DmeError::input(path, "file is empty"));
+/// The formats dme reads photographs from, recognised by their first bytes.
+fn sniff_photo(head: &[u8]) -> std::result::Result<image::ImageFormat, String> {
+    use image::ImageFormat as F;
+    match image::guess_format(head) {
+        Ok(f @ (F::Png | F::Jpeg | F::Tiff)) => Ok(f),
+        Ok(other) => Err(format!(
+            "{} images are not supported (PNG, JPEG and TIFF are)",
+            other
+                .extensions_str()
+                .first()
+                .unwrap_or(&"this kind of")
+                .to_uppercase()
+        )),
+        Err(_) => {
+            Err("not an image (unrecognised format; PNG, JPEG and TIFF are supported)".into())
+        }
     }
-    let mut reader = image::ImageReader::new(std::io::Cursor::new(&bytes))
-        .with_guessed_format()
-        .map_err(|e| DmeError::input(path, e.to_string()))?;
-    if reader.format().is_none() {
+}
+
+/// Decode an image file within the default [`ReadOptions`].
+pub fn load_image(path: &Path) -> Result<ColorImage> {
+    load_image_with(path, &ReadOptions::default())
+}
+
+/// Decode an image file. Its size is checked from the header against `options` before any
+/// pixel is decoded; a JPEG that ends early is refused unless `options.allow_truncated`.
+/// Alpha is kept aside in [`ColorImage::alpha`] (the map describes the photographed scene).
+pub fn load_image_with(path: &Path, options: &ReadOptions) -> Result<ColorImage> {
+    let bytes = read_bounded(path, options.max_image_bytes(), "image", |head| {
+        sniff_photo(head).map(|_| ())
+    })?;
+    let format = sniff_photo(&bytes).map_err(|m| DmeError::input(path, m))?;
+    let truncated = format == image::ImageFormat::Jpeg && !super::jpeg::is_complete(&bytes);
+    if truncated && !options.allow_truncated {
         return Err(DmeError::input(
             path,
-            "not an image (unrecognised format; PNG, JPEG and TIFF are supported)",
+            "JPEG data ends early (the file is truncated; --allow-truncated decodes it anyway, \
+             its missing part grey)",
         ));
     }
-    let reader_format = reader.format();
+    let mut reader = image::ImageReader::with_format(std::io::Cursor::new(&bytes), format);
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_SIDE);
     limits.max_image_height = Some(MAX_SIDE);
-    limits.max_alloc = Some(8 << 30);
+    limits.max_alloc = Some(options.max_image_bytes());
     reader.limits(limits);
     use image::ImageDecoder;
-    let cannot = |e: image::ImageError| DmeError::input(path, format!("cannot decode image: {e}"));
+    let cannot = |e: image::ImageError| DmeError::input(path, decode_reason(&e));
     let mut decoder = reader.into_decoder().map_err(cannot)?;
+    let (w, h) = decoder.dimensions();
+    options.check_pixels(path, u64::from(w), u64::from(h))?;
     // Cameras store portrait shots sideways with an EXIF orientation: apply it, so the map
     // (and a deblurred image, written without EXIF) lies over the photograph as viewers show it.
     let orientation = decoder
@@ -92,11 +119,12 @@ pub fn load_image(path: &Path) -> Result<ColorImage> {
         .unwrap_or(image::metadata::Orientation::NoTransforms);
     let icc = decoder.icc_profile().ok().flatten().or_else(|| {
         // image 0.25's TIFF decoder answers None even when the tag is there.
-        (reader_format == Some(image::ImageFormat::Tiff))
+        (format == image::ImageFormat::Tiff)
             .then(|| tiff_icc_profile(&bytes))
             .flatten()
     });
     let mut img = image::DynamicImage::from_decoder(decoder).map_err(cannot)?;
+    drop(bytes);
     img.apply_orientation(orientation);
     let (w, h) = (img.width() as usize, img.height() as usize);
     if w == 0 || h == 0 {
@@ -142,7 +170,28 @@ pub fn load_image(path: &Path) -> Result<ColorImage> {
         bit_depth,
         alpha,
         icc_profile,
+        truncated,
     })
+}
+
+/// A decoder's error in words a user can act on.
+fn decode_reason(e: &image::ImageError) -> String {
+    use image::error::{ImageError as E, LimitErrorKind};
+    match e {
+        E::Limits(l) if matches!(l.kind(), LimitErrorKind::DimensionError) => {
+            format!("image is larger than {MAX_SIDE} pixels on a side: refused before decoding")
+        }
+        E::Limits(_) => "image needs more memory than the limit to decode".into(),
+        E::Unsupported(u) => {
+            let text = u.to_string();
+            if text.contains("Unknown(32)") || text.contains("F32") || text.contains("float") {
+                "floating-point TIFF is not supported (write 8/16-bit integer TIFF)".into()
+            } else {
+                format!("cannot decode image: {text}")
+            }
+        }
+        other => format!("cannot decode image: {other}"),
+    }
 }
 
 /// The ICC profile tag of a TIFF file, read with the `tiff` crate itself.
@@ -154,141 +203,6 @@ fn tiff_icc_profile(bytes: &[u8]) -> Option<Vec<u8>> {
 /// Decode an image and return its luminance in [0, 1].
 pub fn load_luminance(path: &Path) -> Result<Plane> {
     Ok(load_image(path)?.luminance())
-}
-
-fn io_reason(e: &std::io::Error) -> String {
-    match e.kind() {
-        std::io::ErrorKind::NotFound => "no such file".into(),
-        std::io::ErrorKind::PermissionDenied => "permission denied".into(),
-        _ => e.to_string(),
-    }
-}
-
-/// `path`'s extension in lower case, if it has one.
-pub fn lowercase_extension(path: &Path) -> Option<String> {
-    path.extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-}
-
-/// Output formats for a defocus map, chosen by the file extension.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MapFormat {
-    Exr,
-    Png16,
-    Npy,
-}
-
-impl MapFormat {
-    pub fn from_path(path: &Path) -> Result<MapFormat> {
-        match lowercase_extension(path).as_deref() {
-            Some("exr") => Ok(MapFormat::Exr),
-            Some("png") => Ok(MapFormat::Png16),
-            Some("npy") => Ok(MapFormat::Npy),
-            Some(other) => Err(DmeError::output(
-                path,
-                format!(
-                    "unknown extension '.{other}' (use .exr, .png (16-bit, radius × 1000) or .npy)"
-                ),
-            )),
-            None => Err(DmeError::output(
-                path,
-                "no extension (use .exr, .png or .npy)",
-            )),
-        }
-    }
-}
-
-/// Write `path` atomically: `fill` writes into a temporary file in the same directory, which
-/// is renamed over `path` only when `fill` succeeded.
-pub fn write_atomic(
-    path: &Path,
-    fill: impl FnOnce(&mut BufWriter<&mut std::fs::File>) -> Result<()>,
-) -> Result<()> {
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    if !dir.is_dir() {
-        return Err(DmeError::output(
-            path,
-            format!("directory {} does not exist", dir.display()),
-        ));
-    }
-    let mut builder = tempfile::Builder::new();
-    builder.prefix(".dme-").suffix(".part");
-    // Temporary files are private (0600); the result should be readable like any output.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        builder.permissions(std::fs::Permissions::from_mode(0o644));
-    }
-    let mut tmp = builder
-        .tempfile_in(&dir)
-        .map_err(|e| DmeError::output(path, io_reason(&e)))?;
-    {
-        let mut w = BufWriter::new(tmp.as_file_mut());
-        fill(&mut w)?;
-        w.flush()
-            .map_err(|e| DmeError::output(path, e.to_string()))?;
-    }
-    tmp.persist(path)
-        .map_err(|e| DmeError::output(path, io_reason(&e.error)))?;
-    Ok(())
-}
-
-/// Write a defocus map in the format given by the extension of `path`.
-pub fn write_map(path: &Path, map: &Plane) -> Result<()> {
-    match MapFormat::from_path(path)? {
-        MapFormat::Exr => write_exr(path, map),
-        MapFormat::Png16 => {
-            let scaled = map.map(|r| r * PNG_MAP_SCALE / 65535.0);
-            write_grey_png(path, &scaled, 16)
-        }
-        MapFormat::Npy => write_npy(path, map),
-    }
-}
-
-/// Single-channel float EXR, channel `Y`.
-pub fn write_exr(path: &Path, map: &Plane) -> Result<()> {
-    use exr::prelude::*;
-    let channels = AnyChannels::sort(smallvec::smallvec![AnyChannel::new(
-        "Y",
-        FlatSamples::F32(map.data.clone())
-    )]);
-    let image = Image::from_channels((map.width, map.height), channels);
-    write_atomic(path, |w| {
-        let mut buf = Vec::new();
-        image
-            .write()
-            .non_parallel()
-            .to_buffered(std::io::Cursor::new(&mut buf))
-            .map_err(|e| DmeError::output(path, e.to_string()))?;
-        w.write_all(&buf)
-            .map_err(|e| DmeError::output(path, e.to_string()))
-    })
-}
-
-/// float32 `.npy`, shape (height, width), C order.
-pub fn write_npy(path: &Path, map: &Plane) -> Result<()> {
-    use ndarray_npy::WriteNpyExt;
-    let arr = ndarray::Array2::from_shape_vec((map.height, map.width), map.data.clone())
-        .map_err(|e| DmeError::output(path, e.to_string()))?;
-    write_atomic(path, |w| {
-        arr.write_npy(w)
-            .map_err(|e| DmeError::output(path, e.to_string()))
-    })
-}
-
-/// Grey PNG of values in [0, 1] at 8 or 16 bits.
-pub fn write_grey_png(path: &Path, plane: &Plane, bits: u8) -> Result<()> {
-    write_planes_png(path, &[plane], bits)
-}
-
-/// RGB PNG from three planes in [0, 1] at 8 or 16 bits (one plane writes a grey PNG).
-pub fn write_color_png(path: &Path, channels: &[Plane], bits: u8) -> Result<()> {
-    let planes: Vec<&Plane> = channels.iter().take(3).collect();
-    write_planes_png(path, &planes, bits)
 }
 
 /// File formats a photograph can be written in, chosen by the extension.
@@ -334,6 +248,36 @@ pub fn write_image(path: &Path, image: &ColorImage) -> Result<()> {
     write_encoded(path, &img, format, image.icc_profile.clone())
 }
 
+/// The format [`write_image`] would write `image` to `path` in, or why it cannot: callers
+/// check before spending time on the image.
+pub fn check_writable(path: &Path, image: &ColorImage) -> Result<PhotoFormat> {
+    let format = PhotoFormat::from_path(path)?;
+    if format == PhotoFormat::Jpeg && image.alpha.is_some() {
+        return Err(DmeError::output(
+            path,
+            "JPEG cannot hold the input's alpha channel: write .png or .tif",
+        ));
+    }
+    Ok(format)
+}
+
+/// Grey PNG of values in [0, 1] at 8 or 16 bits.
+pub fn write_grey_png(path: &Path, plane: &Plane, bits: u8) -> Result<()> {
+    write_planes_png(path, &[plane], bits)
+}
+
+/// RGB PNG from three planes in [0, 1] at 8 or 16 bits (one plane writes a grey PNG).
+pub fn write_color_png(path: &Path, channels: &[Plane], bits: u8) -> Result<()> {
+    let planes: Vec<&Plane> = channels.iter().take(3).collect();
+    write_planes_png(path, &planes, bits)
+}
+
+/// 1 to 4 planes of one size in [0, 1], interleaved as L, LA, RGB or RGBA at 8 or 16 bits.
+fn write_planes_png(path: &Path, planes: &[&Plane], bits: u8) -> Result<()> {
+    let img = planes_image(path, planes, bits)?;
+    write_encoded(path, &img, PhotoFormat::Png, None)
+}
+
 /// Encode in memory (the TIFF encoder wants `Seek`), embedding `icc` if given, then write
 /// atomically.
 fn write_encoded(
@@ -359,7 +303,8 @@ fn write_encoded(
             ),
         }
         .map_err(|e| failed(&e))?;
-        w.write_all(buf.get_ref()).map_err(|e| failed(&e))
+        w.write_all(buf.get_ref())
+            .map_err(|e| DmeError::output(path, io_reason(&e)))
     })
 }
 
@@ -375,24 +320,6 @@ fn encode_with_profile(
             .map_err(|e| e.to_string())?;
     }
     img.write_with_encoder(encoder).map_err(|e| e.to_string())
-}
-
-/// The format [`write_image`] would write `image` to `path` in, or why it cannot: callers
-/// check before spending time on the image.
-pub fn check_writable(path: &Path, image: &ColorImage) -> Result<PhotoFormat> {
-    let format = PhotoFormat::from_path(path)?;
-    if format == PhotoFormat::Jpeg && image.alpha.is_some() {
-        return Err(DmeError::output(
-            path,
-            "JPEG cannot hold the input's alpha channel: write .png or .tif",
-        ));
-    }
-    Ok(format)
-}
-
-/// 1 to 4 planes of one size in [0, 1], interleaved as L, LA, RGB or RGBA at 8 or 16 bits.
-fn write_planes_png(path: &Path, planes: &[&Plane], bits: u8) -> Result<()> {
-    write_png(path, &planes_image(path, planes, bits)?)
 }
 
 fn planes_image(path: &Path, planes: &[&Plane], bits: u8) -> Result<image::DynamicImage> {
@@ -455,100 +382,9 @@ where
     }
 }
 
-fn write_png(path: &Path, img: &image::DynamicImage) -> Result<()> {
-    write_encoded(path, img, PhotoFormat::Png, None)
-}
-
-/// Read a defocus map written by [`write_map`] (or any single-channel EXR, 16-bit PNG, npy).
-pub fn read_map(path: &Path) -> Result<Plane> {
-    if !path.exists() {
-        return Err(DmeError::input(path, "no such file"));
-    }
-    match MapFormat::from_path(path)
-        .map_err(|_| DmeError::input(path, "unknown map extension (.exr, .png, .npy)"))?
-    {
-        MapFormat::Exr => read_exr(path),
-        MapFormat::Npy => {
-            use ndarray_npy::ReadNpyExt;
-            let f = std::fs::File::open(path).map_err(|e| DmeError::input(path, io_reason(&e)))?;
-            let arr = ndarray::Array2::<f32>::read_npy(f)
-                .map_err(|e| DmeError::input(path, format!("not a 2-D float32 .npy: {e}")))?;
-            let (h, w) = arr.dim();
-            Ok(Plane::from_vec(w, h, arr.iter().copied().collect()))
-        }
-        MapFormat::Png16 => {
-            let img = image::open(path)
-                .map_err(|e| DmeError::input(path, format!("cannot decode: {e}")))?;
-            let l = img.to_luma16();
-            let (w, h) = (l.width() as usize, l.height() as usize);
-            Ok(Plane::from_vec(
-                w,
-                h,
-                l.into_raw()
-                    .into_iter()
-                    .map(|v| v as f32 / PNG_MAP_SCALE)
-                    .collect(),
-            ))
-        }
-    }
-}
-
-/// Read the `Y` channel (or the only channel) of an EXR file.
-pub fn read_exr(path: &Path) -> Result<Plane> {
-    use exr::prelude::*;
-    let image = read_first_flat_layer_from_file(path)
-        .map_err(|e| DmeError::input(path, format!("cannot read EXR: {e}")))?;
-    let size = image.layer_data.size;
-    let chans = &image.layer_data.channel_data.list;
-    let chan = chans
-        .iter()
-        .find(|c| c.name.to_string() == "Y")
-        .or_else(|| {
-            if chans.len() == 1 {
-                chans.first()
-            } else {
-                None
-            }
-        })
-        .ok_or_else(|| DmeError::input(path, "EXR has no 'Y' channel"))?;
-    let data: Vec<f32> = chan.sample_data.values_as_f32().collect();
-    Ok(Plane::from_vec(size.width(), size.height(), data))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn map_formats_round_trip() {
-        let dir = tempfile::tempdir().unwrap();
-        let map = Plane::from_fn(13, 7, |x, y| 0.5 + 0.05 * (x + 3 * y) as f32);
-        for ext in ["exr", "npy", "png"] {
-            let p = dir.path().join(format!("m.{ext}"));
-            write_map(&p, &map).unwrap();
-            let back = read_map(&p).unwrap();
-            assert!(back.same_size(&map));
-            let tol = if ext == "png" { 1e-3 } else { 0.0 };
-            for (a, b) in back.data.iter().zip(&map.data) {
-                assert!((a - b).abs() <= tol, "{ext}: {a} vs {b}");
-            }
-        }
-        // Nothing but the three outputs is left in the directory, and they are readable.
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 3);
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            let mode = std::fs::metadata(dir.path().join("m.exr"))
-                .unwrap()
-                .permissions()
-                .mode();
-            assert_eq!(
-                mode & 0o044,
-                0o044,
-                "group/other can read outputs: {mode:o}"
-            );
-        }
-    }
 
     #[test]
     fn exif_orientation_is_applied() {
@@ -584,8 +420,39 @@ mod tests {
     }
 
     #[test]
-    fn unknown_extension_is_refused() {
-        let err = write_map(Path::new("out.jpg"), &Plane::new(2, 2)).unwrap_err();
-        assert!(err.to_string().contains("unknown extension"));
+    fn a_huge_header_is_refused_before_decoding() {
+        // A valid PNG header (IHDR) claiming 30000×30000 RGBA16, and nothing else.
+        let mut png = Vec::new();
+        png.extend(b"\x89PNG\r\n\x1a\n");
+        let mut ihdr = Vec::new();
+        ihdr.extend(b"IHDR");
+        ihdr.extend(30000u32.to_be_bytes());
+        ihdr.extend(30000u32.to_be_bytes());
+        ihdr.extend([16, 6, 0, 0, 0]);
+        png.extend(13u32.to_be_bytes());
+        png.extend(&ihdr);
+        png.extend(crc32fast::hash(&ihdr).to_be_bytes());
+        // A few bytes of image data (a zlib stream of zeros), then the end.
+        for (kind, data) in [
+            (
+                &b"IDAT"[..],
+                &[0x78, 0x9c, 0x63, 0x00, 0x00, 0x00, 0x01, 0x00, 0x01][..],
+            ),
+            (&b"IEND"[..], &[][..]),
+        ] {
+            let mut chunk = kind.to_vec();
+            chunk.extend(data);
+            png.extend((data.len() as u32).to_be_bytes());
+            png.extend(&chunk);
+            png.extend(crc32fast::hash(&chunk).to_be_bytes());
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("huge.png");
+        std::fs::write(&path, &png).unwrap();
+        let err = load_image(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("900 MP") && err.contains("--max-pixels"),
+            "{err}"
+        );
     }
 }

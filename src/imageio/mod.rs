@@ -1,0 +1,42 @@
+//! Files in and out. Photographs ([`photo`]: PNG, JPEG, TIFF → planes in [0, 1]), defocus
+//! maps ([`map`]: `.exr`, 16-bit `.png`, `.npy`, checked as maps when read back), atomic writes
+//! ([`atomic`]), bounded reads ([`limits`]) and the rule that no command writes over what it
+//! reads ([`guard`]).
+
+pub mod atomic;
+pub mod guard;
+mod jpeg;
+pub mod limits;
+pub mod map;
+pub mod photo;
+
+use std::path::Path;
+
+pub use atomic::{check_output_path, remove_in_progress_on_interrupt, write_atomic, AtomicDir};
+pub use guard::Protected;
+pub use limits::{ReadOptions, DEFAULT_MAX_PIXELS};
+pub use map::{
+    check_radii, read_exr, read_map, write_exr, write_map, write_npy, MapCheck, MapFormat,
+    MAX_MAP_RADIUS, MIN_MAP_RADIUS, PNG_MAP_SCALE,
+};
+pub use photo::{
+    check_writable, load_image, load_image_with, load_luminance, write_color_png, write_grey_png,
+    write_image, ColorImage, PhotoFormat, JPEG_QUALITY,
+};
+
+/// An I/O error in a few words.
+pub(crate) fn io_reason(e: &std::io::Error) -> String {
+    match e.kind() {
+        std::io::ErrorKind::NotFound => "no such file".into(),
+        std::io::ErrorKind::PermissionDenied => "permission denied".into(),
+        std::io::ErrorKind::StorageFull => "no space left on the device".into(),
+        _ => e.to_string(),
+    }
+}
+
+/// `path`'s extension in lower case, if it has one.
+pub fn lowercase_extension(path: &Path) -> Option<String> {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+}
