@@ -9,6 +9,8 @@ use dme::apps::SpatialBlur;
 use dme::imageio::{load_image, write_color_png, write_image, write_map, ColorImage};
 use dme::Plane;
 
+use crate::util::stderr;
+
 /// `dme CMD INPUT --map MAP -o OUT EXTRA…`.
 fn run_with_map(cmd: &str, input: &Path, map: &Path, out: &Path, extra: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_dme"))
@@ -23,10 +25,6 @@ fn run_with_map(cmd: &str, input: &Path, map: &Path, out: &Path, extra: &[&str])
         .args(extra)
         .output()
         .expect("run dme")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 /// A sharp RGB test picture: coloured blocks and a grating.

@@ -3,7 +3,9 @@
 //! (The CLI wiring of these sets belongs to `dme synth` / `dme eval`; these tests call the
 //! library that the CLI calls.)
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
+
+use crate::util::tree;
 
 use dme::dataset::realistic::{
     bundled_realistic_set, write_realistic_set, RealisticOptions, COMPLETE_MARKER,
@@ -17,27 +19,6 @@ fn small(seed: u64) -> RealisticOptions {
         size: 64,
         ..RealisticOptions::default()
     }
-}
-
-/// Every file under `dir`, relative path → bytes, sorted.
-fn tree(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push((
-                    p.strip_prefix(dir).unwrap().to_path_buf(),
-                    std::fs::read(&p).unwrap(),
-                ));
-            }
-        }
-    }
-    out.sort();
-    out
 }
 
 #[test]

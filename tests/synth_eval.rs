@@ -1,60 +1,15 @@
 //! `dme synth` and `dme eval` through the real binary: determinism, layout, tables, and every
 //! kind of bad input giving a one-line error and a non-zero exit.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
-fn dme(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dme"))
-        .args(args)
-        .output()
-        .expect("run dme")
-}
+use crate::util::{assert_one_line_error, run as dme, stderr, stdout, tree};
 
 fn synth(out: &Path, extra: &[&str]) -> Output {
     let mut args = vec!["synth", "--out", out.to_str().unwrap()];
     args.extend_from_slice(extra);
     dme(&args)
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-/// Every file under `dir`, relative, sorted, with its bytes.
-fn tree(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    fn walk(root: &Path, dir: &Path, out: &mut Vec<(PathBuf, Vec<u8>)>) {
-        for e in std::fs::read_dir(dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                walk(root, &p, out);
-            } else {
-                let rel = p.strip_prefix(root).unwrap().to_path_buf();
-                out.push((rel, std::fs::read(&p).unwrap()));
-            }
-        }
-    }
-    let mut out = Vec::new();
-    walk(dir, dir, &mut out);
-    out.sort();
-    out
-}
-
-fn assert_one_line_error(o: &Output, needle: &str) {
-    assert!(
-        !o.status.success(),
-        "expected failure, stdout: {}",
-        stdout(o)
-    );
-    let e = stderr(o);
-    let lines: Vec<&str> = e.lines().filter(|l| !l.trim().is_empty()).collect();
-    assert_eq!(lines.len(), 1, "not one line: {e}");
-    assert!(lines[0].starts_with("error: "), "{e}");
-    assert!(e.contains(needle), "'{needle}' not in: {e}");
 }
 
 #[test]

@@ -2,15 +2,13 @@
 //! overlapping tiles with the photograph's noise level gives the same map as one run, to far
 //! below the map's own error.
 
-mod util;
-
 use dme::plane::Plane;
 use dme::rtf::Model;
 use dme::tiling::{estimate_tiled, TILE_MARGIN};
 use dme::Timings;
 
 fn photograph() -> Plane {
-    let img = dme::imageio::load_luminance(&util::fixture("coffee.png")).unwrap();
+    let img = dme::imageio::load_luminance(&crate::util::fixture("coffee.png")).unwrap();
     img.crop(40, 20, 300, 260)
 }
 

@@ -1,9 +1,7 @@
 //! `dme synth --realistic` through the binary: the bundled RGB-D set, and a clear error for a
 //! missing light-field folder.
 
-mod util;
-
-use util::*;
+use crate::util::*;
 
 #[test]
 fn synth_realistic_writes_clean_and_noisy_datasets() {

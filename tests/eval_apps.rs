@@ -1,8 +1,6 @@
 //! `dme eval --deblur` and `--detect` through the binary on a tiny synthetic set.
 
-mod util;
-
-use util::*;
+use crate::util::*;
 
 #[test]
 fn deblur_and_detect_tables_and_plot() {

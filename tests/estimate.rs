@@ -1,8 +1,6 @@
 //! `dme estimate` end to end: formats, colour types, batch mode, and every kind of bad input.
 
-mod util;
-
-use util::*;
+use crate::util::*;
 
 #[test]
 fn estimates_every_output_format_and_a_preview() {
