@@ -6,6 +6,8 @@ mod apps;
 mod edge;
 mod estimate;
 mod eval_apps;
+mod hostile;
+mod mutation;
 mod realistic;
 mod realistic_cli;
 mod rtf_model;

@@ -110,12 +110,13 @@ fn parse_method_list(s: &str) -> Result<MethodList, String> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let options = args.likelihood.options();
-    let sets = dataset_dirs(&args)?;
-    let (methods, models) = methods_and_models(&args)?;
-    check_outputs(&args, &sets)?;
+    // Everything that can be refused is refused before the realistic set is built.
     if args.deblur {
         super::deblur::check_deblur_flags(&deblur_config(&args), "deblur-")?;
     }
+    let (methods, models) = methods_and_models(&args)?;
+    check_outputs(&args, &dataset_dirs(&args, false)?)?;
+    let sets = dataset_dirs(&args, true)?;
     let split = match args.split.as_deref() {
         Some("all") => None,
         Some(s) => Some(s.to_string()),
@@ -285,13 +286,15 @@ fn suffixed(path: &Path, label: &str) -> PathBuf {
 }
 
 /// The dataset folders to evaluate, each with a label for the printed tables.
-fn dataset_dirs(args: &Args) -> anyhow::Result<Vec<(String, PathBuf)>> {
+/// With `build` false, the bundled set's folders are named but not built yet.
+fn dataset_dirs(args: &Args, build: bool) -> anyhow::Result<Vec<(String, PathBuf)>> {
     if !args.realistic {
         let dir = args.dataset.clone().expect("clap requires --dataset");
         return Ok(vec![(String::new(), dir)]);
     }
     let base = match &args.dataset {
         Some(d) => d.clone(),
+        None if !build => dme::dataset::realistic::default_cache_dir(),
         None => dme::dataset::realistic::bundled_realistic_set(None)
             .context("cannot build the bundled realistic set")?,
     };

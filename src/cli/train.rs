@@ -159,6 +159,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 &cfg,
             )?;
             let gt = ds.ground_truth(e)?;
+            if (gt.width, gt.height) != (base.width(), base.height()) {
+                bail!(
+                    "{}: the ground truth is {}×{} but its image {} is {}×{}",
+                    ds.dir.join(&e.ground_truth).display(),
+                    gt.width,
+                    gt.height,
+                    e.image,
+                    base.width(),
+                    base.height()
+                );
+            }
             bar.inc(1);
             Ok(TrainSample {
                 id: e.id.clone(),

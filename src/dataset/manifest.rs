@@ -80,6 +80,18 @@ impl Dataset {
                 .into_iter()
                 .flatten()
             {
+                let inside = Path::new(f).components().all(|c| {
+                    matches!(
+                        c,
+                        std::path::Component::Normal(_) | std::path::Component::CurDir
+                    )
+                });
+                if !inside {
+                    return Err(DmeError::dataset(
+                        &mpath,
+                        format!("entry '{}': path {f} leaves the dataset folder", e.id),
+                    ));
+                }
                 if !dir.join(f).is_file() {
                     return Err(DmeError::dataset(
                         &mpath,

@@ -101,6 +101,7 @@ pub fn load_image_with(path: &Path, options: &ReadOptions) -> Result<ColorImage>
              its missing part grey)",
         ));
     }
+    let file_len = bytes.len() as u64;
     let mut reader = image::ImageReader::with_format(std::io::Cursor::new(&bytes), format);
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_SIDE);
@@ -112,6 +113,9 @@ pub fn load_image_with(path: &Path, options: &ReadOptions) -> Result<ColorImage>
     let mut decoder = reader.into_decoder().map_err(cannot)?;
     let (w, h) = decoder.dimensions();
     options.check_pixels(path, u64::from(w), u64::from(h))?;
+    if format == image::ImageFormat::Png {
+        check_png_data(path, file_len, w, h, decoder.color_type())?;
+    }
     // Cameras store portrait shots sideways with an EXIF orientation: apply it, so the map
     // (and a deblurred image, written without EXIF) lies over the photograph as viewers show it.
     let orientation = decoder
@@ -172,6 +176,29 @@ pub fn load_image_with(path: &Path, options: &ReadOptions) -> Result<ColorImage>
         icc_profile,
         truncated,
     })
+}
+
+/// Deflate compresses at most about 1032:1, so a PNG file shorter than its pixels over 1032
+/// cannot hold them: its header is forged or the file cut short. Refused before the decoder
+/// allocates the image it claims.
+fn check_png_data(
+    path: &Path,
+    file_len: u64,
+    w: u32,
+    h: u32,
+    colour: image::ColorType,
+) -> Result<()> {
+    let raw = u64::from(h) * (1 + u64::from(w) * u64::from(colour.bytes_per_pixel()));
+    if raw > file_len.saturating_mul(1032).saturating_add(1 << 20) {
+        return Err(DmeError::input(
+            path,
+            format!(
+                "PNG holds too little data for its {w}×{h} header ({file_len} bytes): the file is \
+                 truncated or its header forged"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// A decoder's error in words a user can act on.

@@ -141,11 +141,12 @@ impl Model {
         image: &Plane,
         timings: &mut Timings,
     ) -> Result<(Plane, Vec<SolveStats>)> {
-        if image.width < 2 || image.height < 2 {
+        let min = crate::likelihood::MIN_SIDE;
+        if image.width < min || image.height < min {
             return Err(DmeError::ImageSize {
                 width: image.width,
                 height: image.height,
-                message: "the RTF needs at least 2×2 pixels".into(),
+                message: format!("too small: the likelihood needs at least {min}×{min} pixels"),
             });
         }
         let base = BaseInputs::compute(image, &self.config, timings)?;
