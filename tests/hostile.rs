@@ -188,6 +188,16 @@ fn build_master(d: &Path) {
     float
         .save(d.join("float.tif"))
         .unwrap_or_else(|_| put("float.tif", b"II*\0"));
+    {
+        use tiff::encoder::{colortype::Gray32Float, TiffEncoder};
+        let mut buf = std::io::Cursor::new(Vec::new());
+        let data: Vec<f32> = (0..W * H).map(|i| (i % 97) as f32 / 97.0).collect();
+        TiffEncoder::new(&mut buf)
+            .unwrap()
+            .write_image::<Gray32Float>(W, H, &data)
+            .unwrap();
+        put("grey_float.tif", buf.get_ref());
+    }
     put("huge.png", &png_header_only(30000, 30000, 8, 2));
     put("huge16.png", &png_header_only(29999, 29999, 16, 6));
     put("empty.png", b"");
@@ -978,6 +988,10 @@ const MESSAGES: &[Case] = &[
     ),
     refused("estimate one.png -o m.exr", &["1×1", "8×8"]),
     refused("estimate seven.png -o m.exr -m ml", &["7×7", "8×8"]),
+    refused(
+        "estimate grey_float.tif -o m.exr -m ml",
+        &["grey_float.tif", "floating-point"],
+    ),
     refused("estimate empty.png -o m.exr", &["empty.png", "empty"]),
     refused("estimate text.png -o m.exr", &["text.png", "not an image"]),
     refused("estimate anim.gif -o m.exr", &["anim.gif", "not supported"]),
