@@ -15,7 +15,7 @@ fn deblur(c: &mut Criterion) {
     for ch in &mut image.channels {
         *ch = ch.crop(120, 20, 360, 360);
     }
-    let luminance = image.luminance();
+    let luminance = image.encoded_luminance();
     let model = dme::rtf::Model::embedded(true).unwrap();
     let map = estimate(
         &luminance,

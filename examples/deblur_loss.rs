@@ -28,7 +28,7 @@ fn main() {
     for e in ds.split(None).take(n) {
         let blurry = dme::imageio::load_image(&ds.image_path(e)).unwrap();
         let sharp = dme::imageio::load_image(&ds.dir.join(e.sharp.as_ref().unwrap())).unwrap();
-        let lum = blurry.luminance();
+        let lum = blurry.encoded_luminance();
         let gt = ds.ground_truth(e).unwrap();
         let ours = estimate(
             &lum,

@@ -21,7 +21,7 @@ fn main() {
     for path in &paths {
         let image = load_image(std::path::Path::new(path)).unwrap();
         let map = model
-            .estimate(&image.luminance(), &mut dme::Timings::default())
+            .estimate(&image.encoded_luminance(), &mut dme::Timings::default())
             .unwrap();
         let [q1, median, q3] = quartiles(&mut map.data.clone());
         let mut line = format!("{path}: radius {q1:.2} / {median:.2} / {q3:.2}");

@@ -14,6 +14,7 @@ fn main() {
     let base = dme::rtf::data::cached_base_inputs(
         Path::new(&a[1]),
         "probe",
+        &dme::imageio::InputTransfer::Encoded,
         Some(Path::new(&a[2])),
         &model.config,
     )

@@ -161,7 +161,7 @@ fn deblur_keeps_the_colour_profile() {
         bit_depth: 8,
         alpha: None,
         icc_profile: Some(profile.clone()),
-        truncated: false,
+        ..ColorImage::default()
     };
     write_image(&input, &image).unwrap();
     assert_eq!(
@@ -181,7 +181,7 @@ fn deblur_keeps_the_colour_profile() {
         bit_depth: 8,
         alpha: None,
         icc_profile: Some(profile),
-        truncated: false,
+        ..ColorImage::default()
     };
     write_image(&grey, &image).unwrap();
     assert_eq!(load_image(&grey).unwrap().icc_profile, None);
@@ -200,7 +200,7 @@ fn deblur_keeps_the_alpha_channel_unchanged() {
             bit_depth: bits,
             alpha: Some(alpha.clone()),
             icc_profile: None,
-            truncated: false,
+            ..ColorImage::default()
         };
         write_image(&input, &image).unwrap();
         let out = f.path(&format!("out-{channels}-{bits}.png"));
@@ -264,7 +264,7 @@ fn deblur_bad_inputs_fail_clearly_and_write_nothing() {
         bit_depth: 8,
         alpha: Some(Plane::filled(16, 12, 0.5)),
         icc_profile: None,
-        truncated: false,
+        ..ColorImage::default()
     };
     write_image(&rgba, &image).unwrap();
     let jpg = f.path("out.jpg");

@@ -185,6 +185,7 @@ fn build_master(d: &Path) {
     write_png_rgb(&d.join("one.png"), 1, 1);
     write_png_rgb(&d.join("seven.png"), 7, 7);
     let float = image::DynamicImage::ImageRgb32F(img.to_rgb32f());
+    float.save(d.join("photo_linear.exr")).unwrap();
     float
         .save(d.join("float.tif"))
         .unwrap_or_else(|_| put("float.tif", b"II*\0"));
@@ -1154,6 +1155,19 @@ const WORKING: &[Case] = &[
     ok("estimate photo.png -o m.exr -m ml", &["m.exr"]),
     ok("estimate photo.jpg -o m.npy -m ml", &["m.npy"]),
     ok("estimate float.tif -o m.exr -m ml", &["m.exr"]),
+    ok("estimate photo_linear.exr -o m.exr -m ml", &["m.exr"]),
+    ok(
+        "estimate photo.png -o m.exr -m ml --input-transfer gamma=2.2",
+        &["m.exr"],
+    ),
+    ok(
+        "estimate photo.png -o m.exr -m ml --input-transfer encoded",
+        &["m.exr"],
+    ),
+    ok(
+        "estimate photo.png -o m.exr -m ml --input-transfer linear",
+        &["m.exr"],
+    ),
     ok(
         "estimate photo.tif -o m.png -m ml --preview p.png",
         &["m.png", "p.png"],

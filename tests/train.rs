@@ -48,6 +48,7 @@ fn tiny_dataset(dir: &Path) {
     }
     let manifest = Manifest {
         version: MANIFEST_VERSION,
+        transfer: None,
         name: "tiny".into(),
         generator: serde_json::Value::Null,
         entries,

@@ -170,6 +170,9 @@ pub fn deblur_image(
             alpha: image.alpha.clone(),
             icc_profile: image.icc_profile.clone(),
             truncated: image.truncated,
+            transfer: image.transfer.clone(),
+            luminance_weights: image.luminance_weights,
+            float_samples: image.float_samples,
         },
         stats,
     ))

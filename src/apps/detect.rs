@@ -43,7 +43,9 @@ pub fn truth_mask_from_map(map: &Plane, blurred_above: f32) -> Plane {
 /// blurred). Colour masks are reduced to their luminance.
 pub fn read_mask(path: &Path) -> Result<Plane> {
     let img = crate::imageio::load_image(path)?;
-    Ok(img.luminance().map(|v| if v > 0.5 { 1.0 } else { 0.0 }))
+    Ok(img
+        .encoded_luminance()
+        .map(|v| if v > 0.5 { 1.0 } else { 0.0 }))
 }
 
 /// Write a mask as an 8-bit grey PNG, 255 = blurred.

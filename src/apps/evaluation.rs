@@ -554,6 +554,7 @@ mod tests {
         }
         let manifest = Manifest {
             version: crate::dataset::manifest::MANIFEST_VERSION,
+            transfer: None,
             name: "tiny".into(),
             generator: serde_json::Value::Null,
             entries,

@@ -166,7 +166,7 @@ impl MapSource {
         }
         let method = self.method.unwrap_or_else(super::estimate::default_method);
         let model = super::estimate::load_model(method, self.model.as_deref())?;
-        let luminance = image.luminance();
+        let luminance = self.read.luminance(image);
         let map = dme::estimate(
             &luminance,
             method,

@@ -202,7 +202,7 @@ fn estimate_one(
     let start = std::time::Instant::now();
     let mut timings = Timings::default();
     let image = timings.time("load", || args.read.load(&job.input))?;
-    let image = image.luminance();
+    let image = args.read.luminance(&image);
     let map = dme::estimate(&image, method, options, model, &mut timings)
         .with_context(|| format!("{}", job.input.display()))?;
     if let Some(dir) = job.output.parent() {

@@ -165,7 +165,8 @@ fn run_applications(
             if let Some(p) = cache.borrow().get(&(e.id.clone(), m)) {
                 return Ok(dme::Plane::clone(p));
             }
-            let img = dme::imageio::load_luminance(&dataset.image_path(e))?;
+            let img =
+                dme::imageio::load_luminance_as(&dataset.image_path(e), &dataset.input_transfer())?;
             let map = dme::estimate(
                 &img,
                 m,

@@ -91,7 +91,7 @@ pub fn parse_methods(s: &str) -> Result<Vec<dme::Method>, String> {
 }
 
 /// Limits of what reading a photograph may cost (`estimate`, `deblur`, `detect`).
-#[derive(clap::Args, Clone, Copy)]
+#[derive(clap::Args, Clone)]
 pub struct ReadArgs {
     /// Largest photograph accepted, in megapixels (checked from the file's header).
     #[arg(long, value_name = "MP", default_value_t = 200.0, value_parser = parse_max_pixels)]
@@ -99,6 +99,12 @@ pub struct ReadArgs {
     /// Decode a JPEG whose data ends early (its missing part grey) instead of refusing it.
     #[arg(long)]
     allow_truncated: bool,
+    /// How stored values become light: auto (the file's own tone curve: PNG cICP/iCCP/sRGB/
+    /// gAMA chunks, an ICC profile; sRGB when it names none; float TIFF and EXR are linear),
+    /// srgb, linear, gamma=G, or encoded (the stored values as they are, Rec.601 luminance:
+    /// the protocol of the paper's benchmark).
+    #[arg(long, value_name = "T", default_value = "auto")]
+    pub input_transfer: dme::imageio::InputTransfer,
 }
 
 fn parse_max_pixels(s: &str) -> Result<f64, String> {
@@ -115,6 +121,11 @@ impl ReadArgs {
             max_pixels: (self.max_pixels * 1e6).round() as u64,
             allow_truncated: self.allow_truncated,
         }
+    }
+
+    /// The luminance the estimator reads from `image`, as --input-transfer says.
+    pub fn luminance(&self, image: &dme::imageio::ColorImage) -> dme::Plane {
+        image.luminance_as(&self.input_transfer)
     }
 
     /// Load a photograph within these limits, warning when a truncated JPEG was decoded.

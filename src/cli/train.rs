@@ -155,6 +155,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let base = rtf::data::cached_base_inputs(
                 &ds.image_path(e),
                 &e.id,
+                &ds.input_transfer(),
                 cache_dir.as_deref(),
                 &cfg,
             )?;

@@ -19,6 +19,11 @@ pub struct Manifest {
     /// The generator's settings, for reproducibility (seed, noise, sources, …).
     #[serde(default)]
     pub generator: serde_json::Value,
+    /// How the images' stored values relate to the light that was blurred: a tone curve
+    /// (`srgb`: blurred in linear light, then encoded), or absent for the paper's protocol,
+    /// which blurs the stored values themselves.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transfer: Option<crate::imageio::Transfer>,
     pub entries: Vec<Entry>,
 }
 
@@ -112,6 +117,15 @@ impl Dataset {
             .entries
             .iter()
             .filter(move |e| split.is_none_or(|s| e.split == s))
+    }
+
+    /// How the estimator must read this set's images: decoded by its tone curve, or as stored
+    /// (the paper's protocol).
+    pub fn input_transfer(&self) -> crate::imageio::InputTransfer {
+        match &self.manifest.transfer {
+            Some(t) => crate::imageio::InputTransfer::Given(t.clone()),
+            None => crate::imageio::InputTransfer::Encoded,
+        }
     }
 
     pub fn image_path(&self, e: &Entry) -> PathBuf {

@@ -1,4 +1,5 @@
-//! Files in and out. Photographs ([`photo`]: PNG, JPEG, TIFF → planes in [0, 1]), defocus
+//! Files in and out. Photographs ([`photo`]: PNG, JPEG, TIFF, EXR → planes, with the tone
+//! curve that takes them to linear light, [`transfer`]), defocus
 //! maps ([`map`]: `.exr`, 16-bit `.png`, `.npy`, checked as maps when read back), atomic writes
 //! ([`atomic`]), bounded reads ([`limits`]) and the rule that no command writes over what it
 //! reads ([`guard`]).
@@ -9,6 +10,7 @@ mod jpeg;
 pub mod limits;
 pub mod map;
 pub mod photo;
+pub mod transfer;
 
 use std::path::Path;
 
@@ -20,9 +22,11 @@ pub use map::{
     MAX_MAP_RADIUS, MIN_MAP_RADIUS, PNG_MAP_SCALE,
 };
 pub use photo::{
-    check_writable, load_image, load_image_with, load_luminance, write_color_png, write_grey_png,
-    write_image, ColorImage, PhotoFormat, JPEG_QUALITY,
+    check_writable, load_image, load_image_with, load_luminance, load_luminance_as,
+    write_color_png, write_grey_png, write_image, ColorImage, PhotoFormat, JPEG_QUALITY,
+    REC709_WEIGHTS,
 };
+pub use transfer::{InputTransfer, Transfer};
 
 /// An I/O error in a few words.
 pub(crate) fn io_reason(e: &std::io::Error) -> String {

@@ -5,6 +5,7 @@ use std::io::Write;
 use std::path::Path;
 
 use super::limits::{read_bounded, ReadOptions};
+use super::transfer::{InputTransfer, Transfer};
 use super::{atomic::write_atomic, io_reason, lowercase_extension};
 use crate::error::{DmeError, Result};
 use crate::plane::Plane;
@@ -28,7 +29,33 @@ pub struct ColorImage {
     /// The file was a JPEG whose data ends early, decoded anyway
     /// ([`ReadOptions::allow_truncated`]); its missing part is grey.
     pub truncated: bool,
+    /// The tone curve of the stored values, as the file declares it (sRGB when it does not).
+    pub transfer: Transfer,
+    /// Luminance (Y) weights of the R, G, B primaries in linear light: the ICC profile's when
+    /// it has colorants, Rec.709's (sRGB's) otherwise.
+    pub luminance_weights: [f32; 3],
+    /// The samples were floating point (no quantisation step).
+    pub float_samples: bool,
 }
+
+impl Default for ColorImage {
+    /// No planes, 8-bit sRGB: a base for building an image plane by plane.
+    fn default() -> Self {
+        ColorImage {
+            channels: Vec::new(),
+            bit_depth: 8,
+            alpha: None,
+            icc_profile: None,
+            truncated: false,
+            transfer: Transfer::Srgb,
+            luminance_weights: REC709_WEIGHTS,
+            float_samples: false,
+        }
+    }
+}
+
+/// Rec.709 (and sRGB) luminance weights.
+pub const REC709_WEIGHTS: [f32; 3] = [0.2126, 0.7152, 0.0722];
 
 impl ColorImage {
     pub fn width(&self) -> usize {
@@ -41,8 +68,72 @@ impl ColorImage {
         self.channels.len() == 1
     }
 
-    /// Rec.601 luminance of the stored (sRGB-encoded) values, no linearisation.
-    pub fn luminance(&self) -> Plane {
+    /// The luminance the estimator reads, as `how` says: linear light by default.
+    pub fn luminance_as(&self, how: &InputTransfer) -> Plane {
+        match how {
+            InputTransfer::Auto => self.linear_luminance(&self.transfer),
+            InputTransfer::Given(t) => self.linear_luminance(t),
+            InputTransfer::Encoded => self.encoded_luminance(),
+        }
+    }
+
+    /// The transfer `how` assumes for this image (`None`: the stored values as they are).
+    pub fn transfer_as(&self, how: &InputTransfer) -> Option<Transfer> {
+        match how {
+            InputTransfer::Auto => Some(self.transfer.clone()),
+            InputTransfer::Given(t) => Some(t.clone()),
+            InputTransfer::Encoded => None,
+        }
+    }
+
+    /// Luminance in linear light: every channel decoded by `transfer`, then weighted by the
+    /// primaries' luminance weights. Integer samples go through a table of every code value.
+    pub fn linear_luminance(&self, transfer: &Transfer) -> Plane {
+        let codes = if self.float_samples {
+            0
+        } else if self.bit_depth == 16 {
+            65536
+        } else {
+            256
+        };
+        let table: Vec<f32> = (0..codes)
+            .map(|k| transfer.to_linear(k as f32 / (codes - 1) as f32))
+            .collect();
+        let decode = |v: f32| -> f32 {
+            if table.is_empty() {
+                transfer.to_linear(v)
+            } else {
+                table[((v * (codes - 1) as f32).round() as usize).min(codes - 1)]
+            }
+        };
+        if self.channels.len() == 1 {
+            return self.channels[0].map(decode);
+        }
+        let w = self.luminance_weights;
+        let (r, g, b) = (&self.channels[0], &self.channels[1], &self.channels[2]);
+        let data = r
+            .data
+            .iter()
+            .zip(&g.data)
+            .zip(&b.data)
+            .map(|((&r, &g), &b)| w[0] * decode(r) + w[1] * decode(g) + w[2] * decode(b))
+            .collect();
+        Plane::from_vec(r.width, r.height, data)
+    }
+
+    /// The step between two code values, in [0, 1] units of the stored values (`None` for
+    /// floating-point samples).
+    pub fn code_step(&self) -> Option<f32> {
+        if self.float_samples {
+            None
+        } else {
+            Some(1.0 / ((1u32 << self.bit_depth) - 1) as f32)
+        }
+    }
+
+    /// Rec.601 luminance of the stored (encoded) values, no linearisation: the paper's
+    /// benchmark protocol.
+    pub fn encoded_luminance(&self) -> Plane {
         if self.channels.len() == 1 {
             return self.channels[0].clone();
         }
@@ -65,9 +156,9 @@ impl ColorImage {
 fn sniff_photo(head: &[u8]) -> std::result::Result<image::ImageFormat, String> {
     use image::ImageFormat as F;
     match image::guess_format(head) {
-        Ok(f @ (F::Png | F::Jpeg | F::Tiff)) => Ok(f),
+        Ok(f @ (F::Png | F::Jpeg | F::Tiff | F::OpenExr)) => Ok(f),
         Ok(other) => Err(format!(
-            "{} images are not supported (PNG, JPEG and TIFF are)",
+            "{} images are not supported (PNG, JPEG, TIFF and EXR are)",
             other
                 .extensions_str()
                 .first()
@@ -128,6 +219,23 @@ pub fn load_image_with(path: &Path, options: &ReadOptions) -> Result<ColorImage>
             .flatten()
     });
     let mut img = image::DynamicImage::from_decoder(decoder).map_err(cannot)?;
+    let grey = !img.color().has_color();
+    let float_samples = matches!(
+        img.color(),
+        image::ColorType::Rgb32F | image::ColorType::Rgba32F
+    );
+    let declared = match format {
+        image::ImageFormat::Png => super::transfer::from_png(&bytes, grey),
+        image::ImageFormat::OpenExr => Some((Transfer::Linear, None)),
+        _ => icc
+            .as_deref()
+            .and_then(|p| super::transfer::from_icc(p, grey)),
+    };
+    let (transfer, weights) = match declared {
+        Some((t, w)) => (t, w),
+        None if float_samples => (Transfer::Linear, None),
+        None => (Transfer::Srgb, None),
+    };
     drop(bytes);
     img.apply_orientation(orientation);
     let (w, h) = (img.width() as usize, img.height() as usize);
@@ -158,7 +266,8 @@ pub fn load_image_with(path: &Path, options: &ReadOptions) -> Result<ColorImage>
     let stride = colours + usize::from(has_alpha);
     let plane = |c: usize| {
         let data = samples.iter().skip(c).step_by(stride);
-        Plane::from_vec(w, h, data.map(|v| v.clamp(0.0, 1.0)).collect())
+        let top = if float_samples { f32::MAX } else { 1.0 };
+        Plane::from_vec(w, h, data.map(|v| v.clamp(0.0, top)).collect())
     };
     let channels: Vec<Plane> = (0..colours).map(plane).collect();
     let alpha = has_alpha.then(|| plane(colours));
@@ -175,6 +284,9 @@ pub fn load_image_with(path: &Path, options: &ReadOptions) -> Result<ColorImage>
         alpha,
         icc_profile,
         truncated,
+        transfer,
+        luminance_weights: weights.unwrap_or(REC709_WEIGHTS),
+        float_samples,
     })
 }
 
@@ -227,9 +339,15 @@ fn tiff_icc_profile(bytes: &[u8]) -> Option<Vec<u8>> {
     decoder.get_tag_u8_vec(tiff::tags::Tag::IccProfile).ok()
 }
 
-/// Decode an image and return its luminance in [0, 1].
+/// Decode an image and return its luminance, read as `how` says.
+pub fn load_luminance_as(path: &Path, how: &InputTransfer) -> Result<Plane> {
+    Ok(load_image(path)?.luminance_as(how))
+}
+
+/// Decode an image and return the Rec.601 luminance of its stored values (the paper's
+/// benchmark protocol, [`InputTransfer::Encoded`]).
 pub fn load_luminance(path: &Path) -> Result<Plane> {
-    Ok(load_image(path)?.luminance())
+    load_luminance_as(path, &InputTransfer::Encoded)
 }
 
 /// File formats a photograph can be written in, chosen by the extension.
@@ -444,6 +562,94 @@ mod tests {
             "{:?}",
             img.data
         );
+    }
+
+    /// A 16-bit grey ramp, as `(path, values)`, written by `write`.
+    fn ramp16(
+        dir: &Path,
+        name: &str,
+        write: impl Fn(&Path, &[u16], u32, u32),
+    ) -> std::path::PathBuf {
+        let (w, h) = (32u32, 8u32);
+        let values: Vec<u16> = (0..w * h).map(|i| ((i % w) * 2000) as u16).collect();
+        let path = dir.join(name);
+        write(&path, &values, w, h);
+        path
+    }
+
+    #[test]
+    fn a_linear_tagged_16_bit_file_is_not_decoded_twice() {
+        let dir = tempfile::tempdir().unwrap();
+        // TIFF with an ICC profile whose tone curve is the identity.
+        let linear_icc = moxcms::ColorProfile::new_gray_with_gamma(1.0)
+            .encode()
+            .unwrap();
+        let tiff = ramp16(dir.path(), "linear.tif", |p, v, w, h| {
+            use image::ImageEncoder;
+            let mut bytes = std::io::Cursor::new(Vec::new());
+            let mut enc = image::codecs::tiff::TiffEncoder::new(&mut bytes);
+            enc.set_icc_profile(linear_icc.clone()).unwrap();
+            let raw: Vec<u8> = v.iter().flat_map(|x| x.to_ne_bytes()).collect();
+            enc.write_image(&raw, w, h, image::ExtendedColorType::L16)
+                .unwrap();
+            std::fs::write(p, bytes.into_inner()).unwrap();
+        });
+        // PNG with gAMA 1.0.
+        let png = ramp16(dir.path(), "linear.png", |p, v, w, h| {
+            let f = std::fs::File::create(p).unwrap();
+            let mut enc = png::Encoder::new(f, w, h);
+            enc.set_color(png::ColorType::Grayscale);
+            enc.set_depth(png::BitDepth::Sixteen);
+            enc.set_source_gamma(png::ScaledFloat::new(1.0));
+            let raw: Vec<u8> = v.iter().flat_map(|x| x.to_be_bytes()).collect();
+            enc.write_header().unwrap().write_image_data(&raw).unwrap();
+        });
+        // The same values untagged: sRGB.
+        let plain = ramp16(dir.path(), "plain.png", |p, v, w, h| {
+            image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, v.to_vec())
+                .unwrap()
+                .save(p)
+                .unwrap();
+        });
+        for path in [&tiff, &png] {
+            let img = load_image(path).unwrap();
+            assert_eq!(img.transfer, Transfer::Linear, "{}", path.display());
+            let lum = img.luminance_as(&InputTransfer::Auto);
+            for (x, want) in [
+                (0usize, 0.0f32),
+                (10, 20000.0 / 65535.0),
+                (31, 62000.0 / 65535.0),
+            ] {
+                assert!(
+                    (lum.get(x, 0) - want).abs() < 1e-4,
+                    "{}: {x}",
+                    path.display()
+                );
+            }
+        }
+        let img = load_image(&plain).unwrap();
+        assert_eq!(img.transfer, Transfer::Srgb);
+        let lum = img.luminance_as(&InputTransfer::Auto);
+        let v = 20000.0 / 65535.0;
+        assert!((lum.get(10, 0) - super::super::transfer::srgb_to_linear(v)).abs() < 1e-4);
+        // --input-transfer overrides the file, and `encoded` reads the stored values.
+        let given = img.luminance_as(&InputTransfer::Given(Transfer::Linear));
+        assert!((given.get(10, 0) - v).abs() < 1e-4);
+        assert!((img.luminance_as(&InputTransfer::Encoded).get(10, 0) - v).abs() < 1e-4);
+    }
+
+    #[test]
+    fn rgb_luminance_uses_rec709_weights_in_linear_light() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rgb.png");
+        image::RgbImage::from_fn(4, 4, |_, _| image::Rgb([255, 128, 0]))
+            .save(&path)
+            .unwrap();
+        let lum = load_image(&path)
+            .unwrap()
+            .luminance_as(&InputTransfer::Auto);
+        let want = 0.2126 + 0.7152 * super::super::transfer::srgb_to_linear(128.0 / 255.0);
+        assert!((lum.get(1, 1) - want).abs() < 1e-5, "{}", lum.get(1, 1));
     }
 
     #[test]

@@ -227,8 +227,15 @@ pub fn local_stats(image: &Plane, window: usize) -> Vec<Plane> {
 /// The cache file of an image's base inputs under `cache_dir`: keyed by the settings that
 /// produce them and by the image file's content, so a replaced image is never read from a
 /// stale entry.
-pub fn cache_path(cache_dir: &Path, id: &str, image_bytes: &[u8], cfg: &RtfConfig) -> PathBuf {
+pub fn cache_path(
+    cache_dir: &Path,
+    id: &str,
+    image_bytes: &[u8],
+    transfer: &crate::imageio::InputTransfer,
+    cfg: &RtfConfig,
+) -> PathBuf {
     let key = serde_json::json!({
+        "transfer": transfer.to_string(),
         "likelihood": cfg.likelihood,
         "edge": cfg.edge,
         "basis": cfg.basis.uses_edges(),
@@ -264,6 +271,7 @@ pub fn default_cache_dir() -> PathBuf {
 pub fn cached_base_inputs(
     image_path: &Path,
     id: &str,
+    transfer: &crate::imageio::InputTransfer,
     cache_dir: Option<&Path>,
     cfg: &RtfConfig,
 ) -> Result<BaseInputs> {
@@ -271,7 +279,7 @@ pub fn cached_base_inputs(
         Some(dir) => {
             let bytes = std::fs::read(image_path)
                 .map_err(|e| crate::error::DmeError::input(image_path, e.to_string()))?;
-            Some(cache_path(dir, id, &bytes, cfg))
+            Some(cache_path(dir, id, &bytes, transfer, cfg))
         }
         None => None,
     };
@@ -282,7 +290,7 @@ pub fn cached_base_inputs(
             }
         }
     }
-    let image = crate::imageio::load_luminance(image_path)?;
+    let image = crate::imageio::load_luminance_as(image_path, transfer)?;
     let base = BaseInputs::compute(&image, cfg, &mut Timings::default())?;
     if let Some(cf) = &cache_file {
         if let Some(dir) = cf.parent() {

@@ -358,6 +358,7 @@ impl SetWriter {
         ] {
             let manifest = Manifest {
                 version: MANIFEST_VERSION,
+                transfer: None,
                 name: format!("{name}, {label}"),
                 generator: generator.clone(),
                 entries: entries

@@ -305,6 +305,7 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
     };
     let manifest = Manifest {
         version: MANIFEST_VERSION,
+        transfer: None,
         name: format!("synthetic ({source_name}, seed {})", opts.seed),
         generator: serde_json::json!({
             "program": "dme synth",
