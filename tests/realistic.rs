@@ -10,6 +10,7 @@ use crate::util::tree;
 use dme::dataset::realistic::{
     bundled_realistic_set, write_realistic_set, RealisticOptions, COMPLETE_MARKER,
 };
+use dme::dataset::synthetic::BlurSpace;
 use dme::dataset::Dataset;
 
 fn small(seed: u64) -> RealisticOptions {
@@ -41,7 +42,10 @@ fn same_seed_gives_the_same_bytes_and_another_seed_does_not() {
 #[test]
 fn both_datasets_open_and_hold_what_the_benchmark_needs() {
     let dir = tempfile::tempdir().unwrap();
-    let opts = small(3);
+    let opts = RealisticOptions {
+        blur_space: BlurSpace::Encoded,
+        ..small(3)
+    };
     write_realistic_set(dir.path(), &opts, false).unwrap();
     let clean = Dataset::open(&dir.path().join("clean")).unwrap();
     let noisy = Dataset::open(&dir.path().join("noisy")).unwrap();
@@ -79,6 +83,34 @@ fn both_datasets_open_and_hold_what_the_benchmark_needs() {
 }
 
 #[test]
+fn linear_light_sets_are_clean_and_a_cameras() {
+    let dir = tempfile::tempdir().unwrap();
+    write_realistic_set(dir.path(), &small(3), false).unwrap();
+    let clean = Dataset::open(&dir.path().join("clean")).unwrap();
+    let camera = Dataset::open(&dir.path().join("camera")).unwrap();
+    assert!(!dir.path().join("noisy").exists());
+    for set in [&clean, &camera] {
+        assert_eq!(set.manifest.transfer, Some(dme::imageio::Transfer::Srgb));
+    }
+    for (ce, ne) in clean.manifest.entries.iter().zip(&camera.manifest.entries) {
+        assert_eq!(ce.condition.as_deref(), Some("clean"));
+        assert_eq!(ne.condition.as_deref(), Some("noise+jpeg"));
+        assert!(ne.camera.is_some());
+        let ci = dme::imageio::load_image(&clean.image_path(ce)).unwrap();
+        let ni = dme::imageio::load_image(&camera.image_path(ne)).unwrap();
+        let rms = (ci.channels[1]
+            .data
+            .iter()
+            .zip(&ni.channels[1].data)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f32>()
+            / ci.channels[1].len() as f32)
+            .sqrt();
+        assert!(rms > 2.0 / 255.0, "camera noise rms {}", rms * 255.0);
+    }
+}
+
+#[test]
 fn bundled_set_is_built_once_covers_the_radius_range_and_is_rebuilt_when_incomplete() {
     let cache = tempfile::tempdir().unwrap();
     let dir = cache.path().join("realistic");
@@ -86,8 +118,12 @@ fn bundled_set_is_built_once_covers_the_radius_range_and_is_rebuilt_when_incompl
     let got = bundled_realistic_set(Some(&dir)).unwrap();
     eprintln!("bundled realistic set built in {:.1?}", start.elapsed());
     assert_eq!(got, dir);
-    let clean = Dataset::open(&dir.join("clean")).unwrap();
+    let clean = Dataset::open(&dir.join("linear/clean")).unwrap();
     assert_eq!(clean.manifest.entries.len(), 22);
+    for set in ["linear/camera", "encoded/clean", "encoded/noisy"] {
+        let d = Dataset::open(&dir.join(set)).unwrap();
+        assert_eq!(d.manifest.entries.len(), 22, "{set}");
+    }
     let (mut lo, mut hi) = (f32::INFINITY, 0f32);
     for e in &clean.manifest.entries {
         let (a, b) = clean.ground_truth(e).unwrap().min_max();
@@ -110,7 +146,7 @@ fn bundled_set_is_built_once_covers_the_radius_range_and_is_rebuilt_when_incompl
     bundled_realistic_set(Some(&dir)).unwrap();
     assert!(!sentinel.exists(), "an incomplete cached set was reused");
     assert!(dir.join(COMPLETE_MARKER).is_file());
-    Dataset::open(&dir.join("noisy")).unwrap();
+    Dataset::open(&dir.join("encoded/noisy")).unwrap();
     // Nothing but the set is left beside it.
     assert_eq!(std::fs::read_dir(cache.path()).unwrap().count(), 1);
 }

@@ -9,6 +9,20 @@ fn synth_realistic_writes_clean_and_noisy_datasets() {
     let out = dir.path().join("real");
     let o = run(&["synth", "--realistic", "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
+    for version in ["clean", "camera"] {
+        let ds = dme::dataset::Dataset::open(&out.join(version)).unwrap();
+        assert_eq!(ds.manifest.entries.len(), 22, "{version}");
+    }
+    let out = dir.path().join("paper");
+    let o = run(&[
+        "synth",
+        "--realistic",
+        "--blur-space",
+        "encoded",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
     for version in ["clean", "noisy"] {
         let ds = dme::dataset::Dataset::open(&out.join(version)).unwrap();
         assert_eq!(ds.manifest.entries.len(), 22, "{version}");

@@ -23,9 +23,7 @@ fn same_seed_gives_identical_files_and_another_seed_does_not() {
     for (dir, seed) in [(&a, "5"), (&b, "5"), (&c, "6")] {
         let o = synth(
             dir,
-            &[
-                "--count", "6", "--size", "64", "--seed", seed, "--noise", "0.01",
-            ],
+            &["--count", "6", "--size", "64", "--seed", seed, "--camera"],
         );
         assert!(o.status.success(), "{}", stderr(&o));
     }
@@ -33,9 +31,7 @@ fn same_seed_gives_identical_files_and_another_seed_does_not() {
     let d = tmp.path().join("d");
     let o = Command::new(env!("CARGO_BIN_EXE_dme"))
         .args(["synth", "--out", d.to_str().unwrap()])
-        .args([
-            "--count", "6", "--size", "64", "--seed", "5", "--noise", "0.01",
-        ])
+        .args(["--count", "6", "--size", "64", "--seed", "5", "--camera"])
         .env("RAYON_NUM_THREADS", "1")
         .output()
         .unwrap();
@@ -56,7 +52,16 @@ fn manifest_has_kinds_splits_and_noise() {
     let o = synth(
         &out,
         &[
-            "--count", "9", "--size", "48", "--test", "3", "--noise", "0.02",
+            "--count",
+            "9",
+            "--size",
+            "48",
+            "--test",
+            "3",
+            "--noise",
+            "0.02",
+            "--blur-space",
+            "encoded",
         ],
     );
     assert!(o.status.success(), "{}", stderr(&o));

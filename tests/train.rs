@@ -44,6 +44,8 @@ fn tiny_dataset(dir: &Path) {
             split: "train".into(),
             sharp: None,
             noise_sigma: 0.0,
+            condition: None,
+            camera: None,
         });
     }
     let manifest = Manifest {

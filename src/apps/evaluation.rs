@@ -550,6 +550,8 @@ mod tests {
                 split: "test".into(),
                 sharp: Some(format!("{id}-sharp.png")),
                 noise_sigma: 0.0,
+                condition: None,
+                camera: None,
             });
         }
         let manifest = Manifest {

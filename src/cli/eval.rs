@@ -7,9 +7,11 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
+use dme::dataset::realistic::{noisy_name, space_name};
 use dme::dataset::Dataset;
 use dme::eval::{
-    evaluate, kind_table, per_image_table, radius_table, summary_table, EvalReport, Models,
+    condition_table, evaluate, kind_table, per_image_table, radius_table, summary_table,
+    EvalReport, Models,
 };
 use dme::rtf::Model;
 use dme::{EstimateOptions, Method};
@@ -50,7 +52,17 @@ pub struct Args {
     /// --dataset): both its clean and noisy versions unless --clean or --noisy.
     #[arg(long)]
     realistic: bool,
-    /// With --realistic: only the noisy version.
+    /// With --realistic: which of the bundled set's blur spaces: linear (light, as a lens
+    /// blurs; its noisy version is a camera's: sensor noise, then JPEG) or encoded (the
+    /// stored values, as the paper's Tables 6-7; its noisy version has white noise σ = 1/255).
+    #[arg(
+        long,
+        value_name = "SPACE",
+        requires = "realistic",
+        default_value = "linear"
+    )]
+    blur_space: dme::dataset::synthetic::BlurSpace,
+    /// With --realistic: only the noisy version (camera/ or noisy/).
     #[arg(long, requires = "realistic", conflicts_with = "clean")]
     noisy: bool,
     /// With --realistic: only the clean version.
@@ -299,12 +311,23 @@ fn dataset_dirs(args: &Args, build: bool) -> anyhow::Result<Vec<(String, PathBuf
         None => dme::dataset::realistic::bundled_realistic_set(None)
             .context("cannot build the bundled realistic set")?,
     };
-    let versions: &[&str] = if args.noisy {
-        &["noisy"]
-    } else if args.clean {
-        &["clean"]
+    // The bundled set holds both blur spaces; a --dataset holds the one it was made in.
+    let base = if args.dataset.is_none() {
+        base.join(space_name(args.blur_space))
     } else {
-        &["clean", "noisy"]
+        base
+    };
+    let noisy = if base.join("camera").is_dir() {
+        "camera"
+    } else {
+        noisy_name(args.blur_space)
+    };
+    let versions: Vec<&str> = if args.noisy {
+        vec![noisy]
+    } else if args.clean {
+        vec!["clean"]
+    } else {
+        vec!["clean", noisy]
     };
     Ok(versions
         .iter()
@@ -371,6 +394,10 @@ fn print_report(label: &str, report: &EvalReport, summary_only: bool) {
     if report.by_kind.len() > 1 {
         println!();
         print!("{}", kind_table(report));
+    }
+    if !report.by_condition.is_empty() {
+        println!();
+        print!("{}", condition_table(report));
     }
     if !report.by_radius.is_empty() {
         println!();

@@ -14,7 +14,7 @@ use clap::{Parser, Subcommand};
 #[derive(Parser)]
 #[command(name = "dme", version, about = "Defocus map estimation from a single photograph", long_about = None)]
 #[command(
-    after_long_help = "Examples:\n  dme estimate photo.png -o map.exr --preview map-preview.png\n  dme synth --out synth/ --sources ../shared/data/sharp/cbsd68\n  dme eval --dataset synth/ --methods ml1,ml\n  dme train --dataset synth/ -o model.rtf"
+    after_long_help = "Examples:\n  dme estimate fixtures/coffee.png -o map.exr --preview map-preview.png\n  dme synth --out synth/ --camera\n  dme eval --dataset synth/ --methods ml,full\n  dme train --dataset synth/ -o model.rtf"
 )]
 struct Cli {
     #[command(subcommand)]

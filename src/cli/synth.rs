@@ -3,19 +3,22 @@
 use std::path::PathBuf;
 
 use anyhow::bail;
+use dme::dataset::camera::CameraOptions;
 use dme::dataset::realistic::{write_realistic_set, RealisticOptions};
-use dme::dataset::synthetic::{test_count_for, write_synthetic_set, SynthOptions};
+use dme::dataset::synthetic::{test_count_for, write_synthetic_set, BlurSpace, SynthOptions};
 
 #[derive(clap::Args)]
 #[command(
-    after_long_help = "Writes DIR/manifest.json, DIR/images/<id>.png (blurred, 16-bit grey), \
-DIR/gt/<id>.exr (radius map) and DIR/sharp/<id>.png (the unblurred crop). Maps are uniform, \
+    after_long_help = "Writes DIR/manifest.json, DIR/images/<id>.png (blurred: 8-bit sRGB, or \
+.jpg when the camera saved a JPEG; 16-bit with --blur-space encoded), DIR/gt/<id>.exr (radius \
+map) and DIR/sharp/<id>.png (the unblurred crop, 16-bit). Maps are uniform, \
 piecewise uniform (2-4 regions) or gradual, in equal numbers (with --layered, a fourth kind: \
 objects in front of a background, rendered with occlusion); radii in [0.5, 6] on a 0.05 grid. \
 The same --seed gives byte-identical files whatever the number of threads.\n\nExamples:\n  \
 dme synth --out synth/            (125 dead-leaves images, 100 train / 25 test)\n  \
-dme synth --out synth/ --sources ../shared/data/sharp/cbsd68 --noise 0.004\n  \
-dme synth --out big/ --sources ../shared/data/sharp --train 4000 --test 200\n  \
+dme synth --out synth/ --sources photos/ --camera         (crops of your sharp photographs)\n  \
+dme synth --out paper/ --blur-space encoded --noise 0.004   (the paper's protocol)\n  \
+dme synth --out big/ --sources photos/ --camera --train 4000 --test 200\n  \
 dme synth --out realistic/ --realistic"
 )]
 pub struct Args {
@@ -40,7 +43,28 @@ pub struct Args {
     /// Number of test images (replaces --test-fraction).
     #[arg(long)]
     test: Option<usize>,
-    /// Standard deviation of added white noise, on [0, 1] intensities.
+    /// Where the lens blurs: linear (light: sources decoded from sRGB, the result developed by
+    /// a camera and stored as 8-bit sRGB) or encoded (the stored values, 16-bit, as the
+    /// paper's benchmark does).
+    #[arg(long, value_name = "SPACE", default_value = "linear")]
+    blur_space: BlurSpace,
+    /// Develop each image with its own camera: Poisson-Gaussian sensor noise from base ISO to
+    /// a phone at high ISO, sometimes sharpening, sometimes JPEG (quality 70-100); each image's
+    /// camera is in the manifest (linear blur only). Without it, linear-light images are only
+    /// encoded to 8-bit sRGB.
+    #[arg(long)]
+    camera: bool,
+    /// With --camera: share of images with no sensor noise.
+    #[arg(long, value_name = "P", default_value_t = CameraOptions::default().clean_share, requires = "camera")]
+    clean_share: f64,
+    /// With --camera: share of images saved as JPEG.
+    #[arg(long, value_name = "P", default_value_t = CameraOptions::default().jpeg_share, requires = "camera")]
+    jpeg_share: f64,
+    /// With --camera: share of images sharpened by the camera.
+    #[arg(long, value_name = "P", default_value_t = CameraOptions::default().sharpen_share, requires = "camera")]
+    sharpen_share: f64,
+    /// Standard deviation of white noise added to the stored values, on [0, 1] intensities
+    /// (--blur-space encoded; the paper's noisy benchmark).
     #[arg(long, default_value_t = 0.0)]
     noise: f32,
     /// Share of the radius draws that fall inside the depth of field and are clamped to 0.5 px,
@@ -59,6 +83,7 @@ pub struct Args {
     /// Write the realistic set (light-field / RGB-D defocus, clean and noisy) instead.
     #[arg(long, conflicts_with_all = [
         "count", "size", "test_fraction", "train", "test", "noise", "in_focus", "layered", "sources",
+        "camera",
     ])]
     realistic: bool,
     /// With --realistic: HCI light-field scenes to refocus (default: the bundled RGB-D scenes).
@@ -86,13 +111,15 @@ fn run_into(args: &Args, dir: &std::path::Path) -> anyhow::Result<()> {
         let opts = RealisticOptions {
             seed: args.seed,
             lightfield_dir: args.lightfield.clone(),
+            blur_space: args.blur_space,
             ..Default::default()
         };
         write_realistic_set(dir, &opts, true)?;
         eprintln!(
-            "wrote {}/clean and {}/noisy",
+            "wrote {}/clean and {}/{}",
             args.out.display(),
-            args.out.display()
+            args.out.display(),
+            dme::dataset::realistic::noisy_name(args.blur_space)
         );
         return Ok(());
     }
@@ -118,8 +145,16 @@ fn run_into(args: &Args, dir: &std::path::Path) -> anyhow::Result<()> {
             (args.count, test_count_for(args.count, args.test_fraction))
         }
     };
+    let camera = args.camera.then(|| CameraOptions {
+        clean_share: args.clean_share,
+        jpeg_share: args.jpeg_share,
+        sharpen_share: args.sharpen_share,
+        ..CameraOptions::default()
+    });
     let opts = SynthOptions {
         seed: args.seed,
+        blur_space: args.blur_space,
+        camera,
         count,
         test_count,
         size: args.size,

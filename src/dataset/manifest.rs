@@ -44,6 +44,13 @@ pub struct Entry {
     /// Standard deviation of the added white noise, on [0, 1] intensities.
     #[serde(default)]
     pub noise_sigma: f32,
+    /// What the camera did to the image ("clean", "noise", "jpeg", "noise+jpeg"), for sets made
+    /// in linear light: the evaluation reports each condition apart.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub condition: Option<String>,
+    /// The camera's settings (noise, sharpening, JPEG quality).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<serde_json::Value>,
 }
 
 /// A dataset read from disk: its folder and manifest.

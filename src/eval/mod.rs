@@ -8,4 +8,4 @@ pub use metrics::{map_errors, mean_std, radius_bins, MapErrors, RadiusBins, RADI
 pub use runner::{
     evaluate, EvalReport, ImageResult, KindSummary, MethodRun, MethodSummary, Models, RadiusSummary,
 };
-pub use table::{kind_table, per_image_table, radius_table, summary_table};
+pub use table::{condition_table, kind_table, per_image_table, radius_table, summary_table};

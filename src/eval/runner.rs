@@ -52,6 +52,10 @@ pub struct MethodRun {
 pub struct ImageResult {
     pub id: String,
     pub kind: String,
+    /// What the camera did to it ("clean", "noise", "jpeg", "noise+jpeg"), for sets made in
+    /// linear light.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub condition: Option<String>,
     /// In the order of [`EvalReport::methods`].
     pub runs: Vec<MethodRun>,
 }
@@ -83,6 +87,9 @@ pub struct EvalReport {
     pub summary: Vec<MethodSummary>,
     /// Mean errors per image kind (uniform, piecewise, …), kinds in first-seen order.
     pub by_kind: Vec<KindSummary>,
+    /// Mean errors per camera condition (clean, noise, jpeg, noise+jpeg), for sets made in
+    /// linear light; in that order.
+    pub by_condition: Vec<KindSummary>,
     /// Errors per bin of the true radius, pooled over every pixel of the split.
     pub by_radius: Vec<RadiusSummary>,
 }
@@ -139,23 +146,34 @@ pub struct KindSummary {
     pub mse_mean: Vec<f64>,
 }
 
-fn kind_summaries(images: &[ImageResult], methods: usize) -> Vec<KindSummary> {
-    let mut kinds: Vec<&str> = Vec::new();
+/// Mean errors of the images in each group `key` puts them in (images with no group are left
+/// out), groups in first-seen order but for the camera conditions, which keep their own.
+fn group_summaries(
+    images: &[ImageResult],
+    methods: usize,
+    key: impl Fn(&ImageResult) -> Option<&str>,
+) -> Vec<KindSummary> {
+    let mut groups: Vec<&str> = Vec::new();
     for im in images {
-        if !kinds.contains(&im.kind.as_str()) {
-            kinds.push(&im.kind);
+        if let Some(k) = key(im) {
+            if !groups.contains(&k) {
+                groups.push(k);
+            }
         }
     }
-    kinds
+    const CONDITIONS: [&str; 4] = ["clean", "noise", "jpeg", "noise+jpeg"];
+    groups.sort_by_key(|g| CONDITIONS.iter().position(|c| c == g).unwrap_or(0));
+    groups
         .into_iter()
-        .map(|kind| {
-            let of_kind: Vec<&ImageResult> = images.iter().filter(|im| im.kind == kind).collect();
+        .map(|group| {
+            let members: Vec<&ImageResult> =
+                images.iter().filter(|im| key(im) == Some(group)).collect();
             let mean = |j: usize, f: fn(&MethodRun) -> f64| {
-                mean_std(&of_kind.iter().map(|im| f(&im.runs[j])).collect::<Vec<_>>()).0
+                mean_std(&members.iter().map(|im| f(&im.runs[j])).collect::<Vec<_>>()).0
             };
             KindSummary {
-                kind: kind.to_string(),
-                images: of_kind.len(),
+                kind: group.to_string(),
+                images: members.len(),
                 mae_mean: (0..methods).map(|j| mean(j, |r| r.mae)).collect(),
                 mse_mean: (0..methods).map(|j| mean(j, |r| r.mse)).collect(),
             }
@@ -242,7 +260,8 @@ pub fn evaluate(
         split: split.unwrap_or("all").to_string(),
         methods: methods.to_vec(),
         likelihood: options.likelihood.clone(),
-        by_kind: kind_summaries(&images, methods.len()),
+        by_kind: group_summaries(&images, methods.len(), |im| Some(im.kind.as_str())),
+        by_condition: group_summaries(&images, methods.len(), |im| im.condition.as_deref()),
         by_radius: radius_summaries(&images, methods.len()),
         images,
         summary,
@@ -290,6 +309,7 @@ fn evaluate_image(
     Ok(ImageResult {
         id: entry.id.clone(),
         kind: entry.kind.clone(),
+        condition: entry.condition.clone(),
         runs,
     })
 }

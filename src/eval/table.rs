@@ -42,10 +42,20 @@ pub fn summary_table(report: &EvalReport) -> String {
 
 /// Rows = image kinds, columns = methods, cells "MAE/MSE" means over the kind's images.
 pub fn kind_table(report: &EvalReport) -> String {
+    group_table(report, "Kind", &report.by_kind)
+}
+
+/// Rows = camera conditions (clean, noise, jpeg, noise+jpeg), columns = methods, cells
+/// "MAE/MSE" means over the condition's images.
+pub fn condition_table(report: &EvalReport) -> String {
+    group_table(report, "Condition", &report.by_condition)
+}
+
+fn group_table(report: &EvalReport, title: &str, groups: &[super::runner::KindSummary]) -> String {
     method_columns(
         report,
-        "Kind",
-        report.by_kind.iter().map(|k| {
+        title,
+        groups.iter().map(|k| {
             let cells = k.mae_mean.iter().zip(&k.mse_mean);
             let cells = cells.map(|(a, b)| format!("{a:.3}/{b:.3}"));
             (format!("{} ({})", k.kind, k.images), cells.collect())
@@ -135,6 +145,7 @@ mod tests {
             images: vec![ImageResult {
                 id: "0001".into(),
                 kind: "uniform".into(),
+                condition: None,
                 runs: vec![run(Method::Ml1, 0.4414, 0.2761), run(Method::Ml, 0.3, 0.2)],
             }],
             summary: vec![MethodSummary {
@@ -153,6 +164,7 @@ mod tests {
                 mae_mean: vec![0.4414, 0.3],
                 mse_mean: vec![0.2761, 0.2],
             }],
+            by_condition: Vec::new(),
             by_radius: vec![RadiusSummary {
                 bin: "< 1".into(),
                 share: 0.25,

@@ -188,7 +188,25 @@ impl LightField {
     /// Shift-and-add refocusing of the region `rect` of the centre view: the mean of the views
     /// at offsets `(u, v)` with `u² + v² ≤ ρ²`, each sampled bilinearly at `p − (u·d_f, v·d_f)`
     /// (row, col; coordinates clamped to the view). Returns R, G, B planes in [0, 1].
-    pub fn refocus(&self, focus_disparity: f32, aperture_views: f32, rect: Rect) -> Vec<Plane> {
+    /// With `linear`, the views' sRGB values are decoded and their light is summed, as a
+    /// plenoptic camera sums light; otherwise the stored values are (the paper's protocol).
+    pub fn refocus(
+        &self,
+        focus_disparity: f32,
+        aperture_views: f32,
+        rect: Rect,
+        linear: bool,
+    ) -> Vec<Plane> {
+        let lut: Vec<f32> = (0..256)
+            .map(|k| {
+                let v = k as f32 / 255.0;
+                if linear {
+                    crate::imageio::transfer::srgb_to_linear(v)
+                } else {
+                    v
+                }
+            })
+            .collect();
         let half = (GRID / 2) as isize;
         let offsets: Vec<(isize, isize)> = (-half..=half)
             .flat_map(|u| (-half..=half).map(move |v| (u, v)))
@@ -224,13 +242,13 @@ impl LightField {
                                 .clamp(0, self.width as isize - 1)
                                 as usize;
                             for c in 0..3 {
-                                px[c] += w * src_row[sx * 3 + c] as f32;
+                                px[c] += w * lut[src_row[sx * 3 + c] as usize];
                             }
                         }
                     }
                 });
         }
-        let scale = 1.0 / (255.0 * offsets.len() as f32);
+        let scale = 1.0 / offsets.len() as f32;
         (0..3)
             .map(|c| {
                 Plane::from_vec(
@@ -351,7 +369,7 @@ mod tests {
     fn refocusing_on_the_plane_gives_back_the_centre_view() {
         let (lf, _) = plane_light_field(48, 1);
         let rect = Rect::new(8, 8, 32, 32); // away from the clamped borders (ρ·d ≤ 4 px)
-        let refocused = lf.refocus(1.0, 4.0, rect);
+        let refocused = lf.refocus(1.0, 4.0, rect, false);
         let centre = lf.centre_view(rect);
         for c in 0..3 {
             for (a, b) in refocused[c].data.iter().zip(&centre[c].data) {
@@ -366,7 +384,7 @@ mod tests {
     fn refocusing_off_the_plane_blurs_it() {
         let (lf, _) = plane_light_field(48, 1);
         let rect = Rect::new(8, 8, 32, 32);
-        let blurred = lf.refocus(0.0, 4.0, rect);
+        let blurred = lf.refocus(0.0, 4.0, rect, false);
         let centre = lf.centre_view(rect);
         let var = |p: &Plane| {
             let m = p.mean() as f32;
@@ -382,7 +400,7 @@ mod tests {
     fn aperture_of_zero_is_the_centre_view() {
         let (lf, _) = plane_light_field(20, 2);
         let rect = Rect::new(0, 0, 20, 20);
-        let (out, centre) = (lf.refocus(0.3, 0.0, rect), lf.centre_view(rect));
+        let (out, centre) = (lf.refocus(0.3, 0.0, rect, false), lf.centre_view(rect));
         for c in 0..3 {
             for (a, b) in out[c].data.iter().zip(&centre[c].data) {
                 assert!((a - b).abs() < 1e-6, "{a} vs {b}");

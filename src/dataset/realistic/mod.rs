@@ -7,11 +7,13 @@ use std::path::{Path, PathBuf};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
+use crate::dataset::camera::{add_encoded_noise, develop, Camera};
 use crate::dataset::manifest::{Dataset, Entry, Manifest, MANIFEST_VERSION};
+use crate::dataset::synthetic::BlurSpace;
 use crate::error::{DmeError, Result};
+use crate::imageio::transfer::srgb_to_linear;
 use crate::imageio::{write_color_png, write_exr};
 use crate::plane::Plane;
 
@@ -22,7 +24,7 @@ pub mod scenes;
 
 /// Version of the set's recipe: bump it whenever the same seed would give different files, so
 /// cached copies are rebuilt.
-pub const SET_VERSION: u32 = 1;
+pub const SET_VERSION: u32 = 2;
 /// Blur radius quantisation of the RGB-D layers, in pixels.
 pub const RGBD_RADIUS_STEP: f32 = 0.05;
 /// File written last into a complete cached set; holds the cache key.
@@ -60,6 +62,10 @@ pub struct RealisticOptions {
     pub noise_sigma: f32,
     /// HCI light-field scenes to refocus; `None` = the RGB-D scenes bundled in `fixtures/`.
     pub lightfield_dir: Option<PathBuf>,
+    /// Blur (refocus, render) in linear light, the sets being `clean/` (8-bit sRGB) and
+    /// `camera/` ([`Camera::moderate_iso_jpeg`]); or on the stored values, as the paper does,
+    /// the sets being `clean/` and `noisy/` (white noise of σ [`Self::noise_sigma`]).
+    pub blur_space: BlurSpace,
 }
 
 impl Default for RealisticOptions {
@@ -70,6 +76,7 @@ impl Default for RealisticOptions {
             size: 360,
             noise_sigma: 1.0 / 255.0,
             lightfield_dir: None,
+            blur_space: BlurSpace::Linear,
         }
     }
 }
@@ -164,7 +171,11 @@ fn write_rgbd_set(
                 (rect.width + 2 * m).min(scene.width() - (rect.x0 - m)),
                 (rect.height + 2 * m).min(scene.height() - (rect.y0 - m)),
             );
-            let rendered = rgbd::render_layered(&scene.crop(outer), shot.lens, RGBD_RADIUS_STEP);
+            let mut region = scene.crop(outer);
+            if opts.blur_space == BlurSpace::Linear {
+                region.image = region.image.iter().map(|p| p.map(srgb_to_linear)).collect();
+            }
+            let rendered = rgbd::render_layered(&region, shot.lens, RGBD_RADIUS_STEP);
             let inner = |p: &Plane| p.crop(m, m, rect.width, rect.height);
             let sample = Sample {
                 id: format!("rgbd-{i:02}-{}", scene.name),
@@ -181,6 +192,7 @@ fn write_rgbd_set(
         .collect::<Result<Vec<_>>>()?;
     let generator = serde_json::json!({
         "generator": "dme realistic rgbd",
+        "blur_space": opts.blur_space,
         "version": SET_VERSION,
         "seed": opts.seed,
         "count": opts.count,
@@ -229,7 +241,12 @@ fn write_lightfield_set(
                     id: format!("lightfield-{i:02}-{}", lf.name),
                     kind: "lightfield",
                     image: flipped(
-                        lf.refocus(shot.focus_disparity, shot.aperture_views, rect),
+                        lf.refocus(
+                            shot.focus_disparity,
+                            shot.aperture_views,
+                            rect,
+                            opts.blur_space == BlurSpace::Linear,
+                        ),
                         shot.flip,
                     ),
                     ground_truth: flipped(vec![gt], shot.flip).remove(0),
@@ -251,6 +268,7 @@ fn write_lightfield_set(
         .collect();
     let generator = serde_json::json!({
         "generator": "dme realistic lightfield",
+        "blur_space": opts.blur_space,
         "version": SET_VERSION,
         "seed": opts.seed,
         "count": opts.count,
@@ -266,26 +284,11 @@ fn write_lightfield_set(
     ))
 }
 
-/// `planes` plus white Gaussian noise of σ `sigma`, clamped to [0, 1].
-fn add_noise(planes: &[Plane], sigma: f32, rng: &mut ChaCha8Rng) -> Result<Vec<Plane>> {
-    if sigma == 0.0 {
-        return Ok(planes.to_vec());
-    }
-    let normal =
-        Normal::new(0.0f32, sigma).map_err(|e| DmeError::Config(format!("noise σ: {e}")))?;
-    let mut noisy = planes.to_vec();
-    for plane in &mut noisy {
-        for v in &mut plane.data {
-            *v = (*v + normal.sample(rng)).clamp(0.0, 1.0);
-        }
-    }
-    Ok(noisy)
-}
-
 /// Writes the files of both datasets (`clean/`, `noisy/`) and, last, their manifests.
 struct SetWriter {
     clean: PathBuf,
     noisy: PathBuf,
+    linear: bool,
 }
 
 const IMAGE_DIR: &str = "images";
@@ -293,10 +296,12 @@ const TRUTH_DIR: &str = "ground_truth";
 const SHARP_DIR: &str = "sharp";
 
 impl SetWriter {
-    fn create(out: &Path, _opts: &RealisticOptions) -> Result<SetWriter> {
+    fn create(out: &Path, opts: &RealisticOptions) -> Result<SetWriter> {
+        let linear = opts.blur_space == BlurSpace::Linear;
         let writer = SetWriter {
             clean: out.join("clean"),
-            noisy: out.join("noisy"),
+            noisy: out.join(noisy_name(opts.blur_space)),
+            linear,
         };
         for set in [&writer.clean, &writer.noisy] {
             for sub in [IMAGE_DIR, TRUTH_DIR, SHARP_DIR] {
@@ -318,8 +323,18 @@ impl SetWriter {
         let image = format!("{IMAGE_DIR}/{}.png", s.id);
         let truth = format!("{TRUTH_DIR}/{}.exr", s.id);
         let sharp = format!("{SHARP_DIR}/{}.png", s.id);
-        let noisy = add_noise(&s.image, opts.noise_sigma, &mut stream(opts.seed, index, 1))?;
-        for (set, pixels) in [(&self.clean, &s.image), (&self.noisy, &noisy)] {
+        let mut rng = stream(opts.seed, index, 1);
+        let (clean, noisy) = if self.linear {
+            let clean = develop(&s.image, &Camera::clean(), &mut rng)?.planes;
+            let camera = develop(&s.image, &Camera::moderate_iso_jpeg(), &mut rng)?.planes;
+            (clean, camera)
+        } else {
+            (
+                s.image.clone(),
+                add_encoded_noise(&s.image, opts.noise_sigma, &mut rng)?,
+            )
+        };
+        for (set, pixels) in [(&self.clean, &clean), (&self.noisy, &noisy)] {
             write_color_png(&set.join(&image), pixels, 8)?;
             write_exr(&set.join(&truth), &s.ground_truth)?;
             write_color_png(&set.join(&sharp), &s.sharp, 8)?;
@@ -332,6 +347,8 @@ impl SetWriter {
             split: "test".into(),
             sharp: Some(sharp),
             noise_sigma: 0.0,
+            condition: None,
+            camera: None,
         };
         let mut settings = s.settings.clone();
         if let Some(obj) = settings.as_object_mut() {
@@ -352,19 +369,33 @@ impl SetWriter {
         if let Some(obj) = generator.as_object_mut() {
             obj.insert("shots".into(), shots.into());
         }
+        let (noisy_sigma, noisy_label) = if self.linear {
+            (0.0, "camera")
+        } else {
+            (noise_sigma, "noisy")
+        };
+        let camera = serde_json::to_value(Camera::moderate_iso_jpeg()).ok();
         for (dir, sigma, label) in [
             (&self.clean, 0.0, "clean"),
-            (&self.noisy, noise_sigma, "noisy"),
+            (&self.noisy, noisy_sigma, noisy_label),
         ] {
+            let condition = self.linear.then(|| match label {
+                "clean" => Camera::clean().condition().to_string(),
+                _ => Camera::moderate_iso_jpeg().condition().to_string(),
+            });
             let manifest = Manifest {
                 version: MANIFEST_VERSION,
-                transfer: None,
+                transfer: self.linear.then_some(crate::imageio::Transfer::Srgb),
                 name: format!("{name}, {label}"),
                 generator: generator.clone(),
                 entries: entries
                     .iter()
                     .map(|(e, _)| Entry {
                         noise_sigma: sigma,
+                        condition: condition.clone(),
+                        camera: (self.linear && label != "clean")
+                            .then(|| camera.clone())
+                            .flatten(),
                         ..e.clone()
                     })
                     .collect(),
@@ -372,6 +403,23 @@ impl SetWriter {
             Dataset::write_manifest(dir, &manifest)?;
         }
         Ok(())
+    }
+}
+
+/// The folder of the bundled set's sets blurred in `space`.
+pub fn space_name(space: BlurSpace) -> &'static str {
+    match space {
+        BlurSpace::Linear => "linear",
+        BlurSpace::Encoded => "encoded",
+    }
+}
+
+/// The folder of a realistic set's noisy version: `camera` in linear light, `noisy` on the
+/// stored values.
+pub fn noisy_name(space: BlurSpace) -> &'static str {
+    match space {
+        BlurSpace::Linear => "camera",
+        BlurSpace::Encoded => "noisy",
     }
 }
 
@@ -383,7 +431,7 @@ pub fn default_cache_dir() -> PathBuf {
 /// What a complete cached set must have been built from.
 fn cache_key(opts: &RealisticOptions) -> String {
     format!(
-        "dme realistic set v{SET_VERSION}; rgbd; seed {}; count {}; size {}; noise {}; fixtures {:08x}\n",
+        "dme realistic set v{SET_VERSION}; rgbd; linear and encoded; seed {}; count {}; size {}; noise {}; fixtures {:08x}\n",
         opts.seed,
         opts.count,
         opts.size,
@@ -393,7 +441,8 @@ fn cache_key(opts: &RealisticOptions) -> String {
 }
 
 /// The bundled realistic set (RGB-D fixtures), built on first use into a cache directory and
-/// reused afterwards. Returns the directory holding `clean/` and `noisy/`: `cache_dir` itself
+/// reused afterwards. Returns the directory holding `linear/{clean,camera}` and
+/// `encoded/{clean,noisy}` (see [`RealisticOptions::blur_space`]): `cache_dir` itself
 /// when given, else [`default_cache_dir`]. The set is built in a temporary sibling folder that
 /// receives its completion marker last and is then renamed into place, so an interrupted
 /// build is never mistaken for a complete one.
@@ -405,8 +454,13 @@ pub fn bundled_realistic_set(cache_dir: Option<&Path>) -> Result<PathBuf> {
     let key = cache_key(&opts);
     let is_complete = |d: &Path| {
         std::fs::read_to_string(d.join(COMPLETE_MARKER)).is_ok_and(|k| k == key)
-            && Dataset::open(&d.join("clean")).is_ok()
-            && Dataset::open(&d.join("noisy")).is_ok()
+            && [BlurSpace::Linear, BlurSpace::Encoded]
+                .iter()
+                .all(|&space| {
+                    let sub = d.join(space_name(space));
+                    Dataset::open(&sub.join("clean")).is_ok()
+                        && Dataset::open(&sub.join(noisy_name(space))).is_ok()
+                })
     };
     if is_complete(&dir) {
         return Ok(dir);
@@ -420,7 +474,15 @@ pub fn bundled_realistic_set(cache_dir: Option<&Path>) -> Result<PathBuf> {
         .prefix(".dme-realistic-")
         .tempdir_in(&parent)
         .map_err(|e| DmeError::output(&parent, e.to_string()))?;
-    write_realistic_set(building.path(), &opts, false)?;
+    for space in [BlurSpace::Linear, BlurSpace::Encoded] {
+        let sub = building.path().join(space_name(space));
+        std::fs::create_dir_all(&sub).map_err(|e| DmeError::output(&sub, e.to_string()))?;
+        let opts = RealisticOptions {
+            blur_space: space,
+            ..opts.clone()
+        };
+        write_realistic_set(&sub, &opts, false)?;
+    }
     let marker = building.path().join(COMPLETE_MARKER);
     std::fs::write(&marker, &key).map_err(|e| DmeError::output(&marker, e.to_string()))?;
     if dir.exists() {

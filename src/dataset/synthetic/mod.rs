@@ -21,19 +21,48 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::blur::{gather_blur, MAX_RADIUS, MIN_RADIUS, RADIUS_STEP};
+use crate::dataset::camera::{develop, Camera, CameraOptions};
 use crate::dataset::manifest::{Dataset, Entry, Manifest, MANIFEST_VERSION};
 use crate::error::{DmeError, Result};
+use crate::imageio::transfer::{linear_to_srgb, srgb_to_linear};
 use crate::plane::Plane;
 
 pub use deadleaves::{dead_leaves, DeadLeavesConfig};
 pub use maps::{random_map, MapKind};
 pub use sources::{sharpness, ScreenConfig, SharpSources};
 
+/// Where the blur is applied (docs/DESIGN.md §9).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BlurSpace {
+    /// As a lens does: on linear light (the sharp source decoded from sRGB), then a camera
+    /// develops it (noise, tone curve, 8 bits, maybe sharpening and JPEG).
+    Linear,
+    /// On the stored values, as the paper's benchmark does (its Tables 5–7).
+    Encoded,
+}
+
+impl std::str::FromStr for BlurSpace {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "linear" => Ok(BlurSpace::Linear),
+            "encoded" => Ok(BlurSpace::Encoded),
+            other => Err(format!("unknown blur space '{other}' (linear or encoded)")),
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct SynthOptions {
     pub seed: u64,
+    /// Blur in linear light (default) or on the stored values (the paper's protocol).
+    pub blur_space: BlurSpace,
+    /// With linear blur: the cameras drawn per image (clean only when `None`).
+    pub camera: Option<CameraOptions>,
     /// Number of images (paper: 125).
     pub count: usize,
     /// How many of them form the test split (paper: 25); the rest are "train".
@@ -58,6 +87,8 @@ impl Default for SynthOptions {
     fn default() -> Self {
         SynthOptions {
             seed: 1,
+            blur_space: BlurSpace::Linear,
+            camera: None,
             count: 125,
             test_count: 25,
             size: 239,
@@ -130,11 +161,17 @@ pub fn kinds_of(opts: &SynthOptions) -> &'static [MapKind] {
 
 /// One generated sample, before it is written.
 pub struct Sample {
+    /// The sharp image, encoded as stored (sRGB values for linear-light sets).
     pub sharp: Plane,
+    /// The image as stored: blurred, noise added, encoded (and decoded JPEG, if any).
     pub blurred: Plane,
     pub truth: Plane,
     /// Where the sharp crop came from ("dead-leaves" or "file@x,y").
     pub origin: String,
+    /// The camera that developed a linear-light image.
+    pub camera: Option<Camera>,
+    /// The JPEG file, when the camera saved one.
+    pub jpeg: Option<Vec<u8>>,
 }
 
 /// The random stream of image `index`: independent of every other image and of thread count.
@@ -178,15 +215,37 @@ pub fn make_sample(
         ))
     };
     let (sharp, mut origin) = source(&mut rng)?;
+    let linear = opts.blur_space == BlurSpace::Linear;
+    // Linear-light sets: the crop's stored values are sRGB; the lens blurs their light.
+    let to_light = |p: Plane| if linear { p.map(srgb_to_linear) } else { p };
     let (sharp, mut blurred, truth) = if kind == MapKind::Layered {
         let (foreground, front) = source(&mut rng)?;
         origin = format!("{origin} behind {front}");
-        layered::render(&layered::compose(sharp, &foreground, &mut rng), opts.size)?
+        let mut scene = layered::compose(sharp, &foreground, &mut rng);
+        scene.sharp = to_light(scene.sharp);
+        layered::render(&scene, opts.size)?
     } else {
         let truth = random_map(kind, opts.size, opts.in_focus, &mut rng);
+        let sharp = to_light(sharp);
         let blurred = gather_blur(&sharp, &truth)?;
         (sharp, blurred, truth)
     };
+    if linear {
+        let camera = match &opts.camera {
+            Some(c) => c.draw(&mut rng),
+            None => Camera::clean(),
+        };
+        let developed = develop(std::slice::from_ref(&blurred), &camera, &mut rng)?;
+        let sharp = sharp.map(|l| (linear_to_srgb(l) * 65535.0).round() / 65535.0);
+        return Ok(Sample {
+            sharp,
+            blurred: developed.planes.into_iter().next().expect("one plane"),
+            truth,
+            origin,
+            camera: Some(camera),
+            jpeg: developed.jpeg,
+        });
+    }
     if opts.noise_sigma > 0.0 {
         let normal = Normal::new(0.0f32, opts.noise_sigma)
             .map_err(|e| DmeError::Config(format!("noise sigma {}: {e}", opts.noise_sigma)))?;
@@ -200,6 +259,8 @@ pub fn make_sample(
         blurred,
         truth,
         origin,
+        camera: None,
+        jpeg: None,
     })
 }
 
@@ -237,6 +298,21 @@ fn validate(opts: &SynthOptions) -> Result<()> {
             "noise sigma must be a finite number ≥ 0, got {}",
             opts.noise_sigma
         )));
+    }
+    if opts.blur_space == BlurSpace::Linear && opts.noise_sigma > 0.0 {
+        return Err(DmeError::Config(
+            "white noise on stored values is the encoded protocol's: with linear blur, the \
+             camera adds its noise (--camera)"
+                .into(),
+        ));
+    }
+    if let Some(c) = &opts.camera {
+        if opts.blur_space == BlurSpace::Encoded {
+            return Err(DmeError::Config(
+                "a camera develops linear light: it needs --blur-space linear".into(),
+            ));
+        }
+        c.validate()?;
     }
     if !(0.0..=0.5).contains(&opts.in_focus) {
         return Err(DmeError::Config(format!(
@@ -280,10 +356,27 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
         .map(|(i, &(kind, split))| {
             let id = format!("{:0digits$}", i + 1);
             let sample = make_sample(i, kind, opts, sources.as_ref())?;
-            let image = format!("images/{id}.png");
             let gt = format!("gt/{id}.exr");
             let sharp = format!("sharp/{id}.png");
-            crate::imageio::write_grey_png(&out.join(&image), &sample.blurred, 16)?;
+            let image = match &sample.jpeg {
+                Some(bytes) => {
+                    let image = format!("images/{id}.jpg");
+                    let path = out.join(&image);
+                    crate::imageio::write_atomic(&path, |w| {
+                        use std::io::Write;
+                        w.write_all(bytes)
+                            .map_err(|e| DmeError::output(&path, e.to_string()))
+                    })?;
+                    image
+                }
+                None => {
+                    let image = format!("images/{id}.png");
+                    // Linear-light sets are what a camera stores: 8 bits.
+                    let bits = if sample.camera.is_some() { 8 } else { 16 };
+                    crate::imageio::write_grey_png(&out.join(&image), &sample.blurred, bits)?;
+                    image
+                }
+            };
             crate::imageio::write_exr(&out.join(&gt), &sample.truth)?;
             crate::imageio::write_grey_png(&out.join(&sharp), &sample.sharp, 16)?;
             bar.inc(1);
@@ -295,6 +388,11 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
                 split: split.to_string(),
                 sharp: Some(sharp),
                 noise_sigma: opts.noise_sigma,
+                condition: sample.camera.as_ref().map(|c| c.condition().to_string()),
+                camera: sample
+                    .camera
+                    .as_ref()
+                    .and_then(|c| serde_json::to_value(c).ok()),
             })
         })
         .collect::<Result<_>>()?;
@@ -305,12 +403,14 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
     };
     let manifest = Manifest {
         version: MANIFEST_VERSION,
-        transfer: None,
+        transfer: (opts.blur_space == BlurSpace::Linear).then_some(crate::imageio::Transfer::Srgb),
         name: format!("synthetic ({source_name}, seed {})", opts.seed),
         generator: serde_json::json!({
             "program": "dme synth",
             "dme_version": env!("CARGO_PKG_VERSION"),
             "seed": opts.seed,
+            "blur_space": opts.blur_space,
+            "camera": opts.camera,
             "count": opts.count,
             "test_count": opts.test_count,
             "size": opts.size,
@@ -322,8 +422,14 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
             "r_min": tidy(MIN_RADIUS as f32),
             "r_max": tidy(MAX_RADIUS as f32),
             "radius_quantum": tidy(RADIUS_STEP as f32),
-            "blur": "per-pixel gather disk (fspecial-equivalent), mirror padding",
-            "images": "16-bit grey PNG",
+            "blur": match opts.blur_space {
+                BlurSpace::Linear => "per-pixel gather disk (fspecial-equivalent), mirror padding, on linear light (sRGB-decoded sources), then developed by a camera",
+                BlurSpace::Encoded => "per-pixel gather disk (fspecial-equivalent), mirror padding, on the stored values",
+            },
+            "images": match opts.blur_space {
+                BlurSpace::Linear => "8-bit grey sRGB PNG, or JPEG when the camera saved one",
+                BlurSpace::Encoded => "16-bit grey PNG",
+            },
             "screen": if opts.sources.is_some() { serde_json::to_value(&opts.screen).ok() } else { None },
             "dead_leaves": if opts.sources.is_none() { serde_json::to_value(&opts.dead_leaves).ok() } else { None },
         }),
@@ -405,11 +511,51 @@ mod tests {
     fn sample_truth_is_what_the_blur_used() {
         let opts = SynthOptions {
             size: 40,
+            blur_space: BlurSpace::Encoded,
             ..SynthOptions::default()
         };
         let s = make_sample(0, MapKind::Uniform, &opts, None).unwrap();
         let r = s.truth.get(0, 0);
         let again = gather_blur(&s.sharp, &Plane::filled(40, 40, r)).unwrap();
         assert_eq!(again, s.blurred);
+    }
+
+    #[test]
+    fn linear_light_is_blurred_then_encoded() {
+        let opts = SynthOptions {
+            size: 40,
+            ..SynthOptions::default()
+        };
+        let s = make_sample(0, MapKind::Uniform, &opts, None).unwrap();
+        assert_eq!(s.camera, Some(Camera::clean()));
+        let r = s.truth.get(0, 0);
+        let light = gather_blur(&s.sharp.map(srgb_to_linear), &Plane::filled(40, 40, r)).unwrap();
+        // The stored image is that light in sRGB, to within the 8-bit step (and the 16-bit
+        // rounding of the sharp source).
+        for (got, want) in s.blurred.data.iter().zip(&light.data) {
+            assert!(
+                (got - linear_to_srgb(*want)).abs() <= 0.6 / 255.0,
+                "{got} vs {want}"
+            );
+        }
+        // The encoded blur is a different image.
+        let encoded = make_sample(
+            0,
+            MapKind::Uniform,
+            &SynthOptions {
+                blur_space: BlurSpace::Encoded,
+                ..opts.clone()
+            },
+            None,
+        )
+        .unwrap();
+        let diff: f32 = encoded
+            .blurred
+            .data
+            .iter()
+            .zip(&s.blurred.data)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(diff > 0.01, "{diff}");
     }
 }
