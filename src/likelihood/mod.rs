@@ -3,6 +3,7 @@
 
 pub mod curve;
 pub mod gabor;
+pub mod nlf;
 pub mod noise;
 pub mod responses;
 pub mod spectra;
