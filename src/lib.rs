@@ -23,6 +23,7 @@ pub mod likelihood;
 pub mod pipeline;
 pub mod plane;
 pub mod preview;
+pub mod progress;
 pub mod psf;
 pub mod rtf;
 pub mod simd;

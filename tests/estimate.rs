@@ -285,8 +285,15 @@ fn batch_reports_a_bad_file_and_finishes_the_rest() {
     ]);
     assert!(!o.status.success(), "one failure makes the exit non-zero");
     assert!(stderr(&o).contains("bad.png"), "{}", stderr(&o));
-    assert!(stderr(&o).contains("2 of 3"), "summary: {}", stderr(&o));
-    assert_eq!(listing(&out), vec!["a.npy", "b.npy"]);
+    assert!(
+        stderr(&o).contains("2 done, 0 skipped, 1 failed, of 3"),
+        "summary: {}",
+        stderr(&o)
+    );
+    assert_eq!(
+        listing(&out),
+        vec!["a.npy", "a.npy.json", "b.npy", "b.npy.json"]
+    );
 }
 
 #[test]

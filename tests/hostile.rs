@@ -587,7 +587,12 @@ const BATCHES: &[Case] = &[
     ),
     ok(
         "estimate c.png dup/c.png -o out -m ml --format npy",
-        &["out/c.npy", "out/dup/c.npy"],
+        &[
+            "out/c.npy",
+            "out/c.npy.json",
+            "out/dup/c.npy",
+            "out/dup/c.npy.json",
+        ],
     ),
     ok(
         "estimate photo.png c.png -o out -m ml --format png",
@@ -1153,7 +1158,10 @@ const CORRUPT: &[Case] = &[
 /// What works must keep working, and write what it says.
 const WORKING: &[Case] = &[
     ok("estimate photo.png -o m.exr -m ml", &["m.exr"]),
-    ok("estimate photo.jpg -o m.npy -m ml", &["m.npy"]),
+    ok(
+        "estimate photo.jpg -o m.npy -m ml",
+        &["m.npy", "m.npy.json"],
+    ),
     ok("estimate float.tif -o m.exr -m ml", &["m.exr"]),
     ok("estimate photo_linear.exr -o m.exr -m ml", &["m.exr"]),
     ok(

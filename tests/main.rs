@@ -3,6 +3,7 @@
 //! inputs in temporary folders. Helpers live in [`util`].
 
 mod apps;
+mod batch;
 mod edge;
 mod estimate;
 mod eval_apps;

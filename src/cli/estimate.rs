@@ -3,24 +3,31 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use dme::imageio::{MapFormat, Protected};
+use dme::batch::{Job, Shard};
+use dme::imageio::{MapFormat, MapMetadata, Protected, Units};
 use dme::{EstimateOptions, Method, Timings};
 
 #[derive(clap::Args)]
 #[command(
     after_long_help = "Output format by the extension of -o: .exr (float, channel Y), \
-.png (16-bit grey, value = radius × 1000), .npy (float32). No output may be one of the inputs; \
-with several inputs, -o is a folder and each map keeps its photograph's path relative to their \
-common folder.\n\nExamples:\n  \
+.png (16-bit grey, value × 1000), .npy (float32, metadata in NAME.npy.json). Every map records \
+its units, method, model, input transfer, dme version and source photograph (`dme info MAP`). \
+No output may be one of the inputs.\n\n\
+Many photographs: give several files or folders (searched recursively) and -o a folder; each \
+map keeps its photograph's path relative to the folder it was found in. A failure is reported \
+and the rest go on; the run ends with a summary and exits non-zero if any failed.\n\n\
+Examples:\n  \
 dme estimate fixtures/coffee.png -o map.exr\n  \
 dme estimate photo.jpg -o map.png --preview preview.png --timings\n  \
-dme estimate a.png b.png c.png -o maps/        (batch: maps/a.exr, maps/b.exr, …)"
+dme estimate photos/ -o maps/ --skip-existing                (resumable)\n  \
+dme estimate photos/ -o maps/ --shard 2/4                    (the 2nd of 4 machines)"
 )]
 pub struct Args {
-    /// Input photograph(s): PNG, JPEG or TIFF; 8/16-bit; grey, RGB or RGBA.
+    /// Input photographs (PNG, JPEG, TIFF, EXR; 8/16-bit or float; grey, RGB or RGBA), or
+    /// folders of them.
     #[arg(required = true)]
     inputs: Vec<PathBuf>,
-    /// Output map (.exr, .png, .npy), or an existing folder when several inputs are given.
+    /// Output map (.exr, .png, .npy), or an existing folder for several inputs or a folder.
     #[arg(short, long)]
     output: PathBuf,
     /// Method: rtf (L2oris+RTF_K), full (L2oris+RTF_K+Basis), ml (ML_2oris), ml1 (ML_1ori),
@@ -30,65 +37,125 @@ pub struct Args {
     /// Model file for the rtf/full methods (default: the model shipped inside dme).
     #[arg(long)]
     model: Option<PathBuf>,
+    /// What the map's values measure: radius (of the disk blur, px), sigma (of the Gaussian
+    /// that blurs alike) or diameter (of the circle of confusion, px).
+    #[arg(long, default_value = "radius")]
+    units: Units,
     /// Also write a colour-mapped picture of the map, with a legend (.png; one input only).
     #[arg(long)]
     preview: Option<PathBuf>,
     /// Print the time of each stage to stderr.
     #[arg(long)]
     timings: bool,
-    /// Output extension in batch mode (exr, png, npy).
+    /// Output extension for many photographs (exr, png, npy).
     #[arg(long, default_value = "exr")]
     format: String,
+    /// With a folder or several inputs: only files whose path relative to their folder (or
+    /// whose name) matches this glob, e.g. '**/*.jpg'.
+    #[arg(long, value_name = "GLOB")]
+    glob: Option<String>,
+    /// Skip photographs whose map already exists (resume an interrupted run; maps are written
+    /// atomically, so one that exists is whole).
+    #[arg(long)]
+    skip_existing: bool,
+    /// Take only the I-th of N shares of the sorted input list (I = 1…N), so that N machines
+    /// or jobs split a collection with no coordination.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<Shard>,
+    /// Stop at the first failure instead of going on with the rest.
+    #[arg(long)]
+    fail_fast: bool,
     #[command(flatten)]
     likelihood: super::LikelihoodArgs,
     #[command(flatten)]
     read: super::ReadArgs,
 }
 
-/// One photograph's job: where its map (and preview) go.
-struct Job {
-    input: PathBuf,
-    output: PathBuf,
-    preview: Option<PathBuf>,
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     let options = args.likelihood.options();
     let method = args.method.unwrap_or_else(default_method);
-    let batch = args.inputs.len() > 1 || args.output.is_dir();
-    let jobs = plan(&args, batch)?;
+    let batch =
+        args.inputs.len() > 1 || args.output.is_dir() || args.inputs.iter().any(|p| p.is_dir());
+    let (jobs, preview) = plan(&args, batch)?;
     let model = load_model(method, args.model.as_deref())?;
+    let context = RunContext {
+        method,
+        model_name: model.as_ref().map(|m| {
+            let from = args
+                .model
+                .as_ref()
+                .map_or("shipped".to_string(), |p| p.display().to_string());
+            format!("{from} ({})", m.id())
+        }),
+        args: &args,
+        options: &options,
+        model: model.as_ref(),
+    };
     if !batch {
-        return estimate_one(&jobs[0], method, &args, &options, model.as_ref());
+        return context.estimate_one(&jobs[0], preview.as_deref());
     }
-    let mut failed = 0;
-    for job in &jobs {
-        match estimate_one(job, method, &args, &options, model.as_ref()) {
-            Ok(()) => eprintln!("{} → {}", job.input.display(), job.output.display()),
+    run_batch(&context, jobs)
+}
+
+/// What every job of a run shares.
+struct RunContext<'a> {
+    method: Method,
+    model_name: Option<String>,
+    args: &'a Args,
+    options: &'a EstimateOptions,
+    model: Option<&'a dme::rtf::Model>,
+}
+
+fn run_batch(context: &RunContext, jobs: Vec<Job>) -> anyhow::Result<()> {
+    let args = context.args;
+    let total = jobs.len();
+    let (todo, skipped): (Vec<Job>, Vec<Job>) = jobs
+        .into_iter()
+        .partition(|j| !(args.skip_existing && j.output.is_file()));
+    let bar = dme::progress::progress_bar(true, todo.len() as u64, "estimate");
+    let say = |line: String| {
+        if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
+    };
+    let (mut done, mut failed) = (0usize, 0usize);
+    for job in &todo {
+        match context.estimate_one(job, None) {
+            Ok(()) => {
+                done += 1;
+                say(format!(
+                    "{} → {}",
+                    job.input.display(),
+                    job.output.display()
+                ));
+            }
             Err(e) => {
                 failed += 1;
-                eprintln!("error: {e:#}");
+                say(format!("error: {e:#}"));
+                if args.fail_fast {
+                    break;
+                }
             }
         }
+        bar.inc(1);
     }
+    bar.finish_and_clear();
     eprintln!(
-        "{} of {} images done, {failed} failed",
-        jobs.len() - failed,
-        jobs.len()
+        "{done} done, {} skipped, {failed} failed, of {total}",
+        skipped.len()
     );
     if failed > 0 {
-        bail!("{failed} of {} inputs failed", jobs.len());
+        bail!("{failed} of {total} inputs failed");
     }
     Ok(())
 }
 
 /// Every output of the run, checked before any work: formats, folders, and that none is an
-/// input, the model, or another output.
-fn plan(args: &Args, batch: bool) -> anyhow::Result<Vec<Job>> {
+/// input, the model, or another output. Returns the jobs (this shard's) and the preview.
+fn plan(args: &Args, batch: bool) -> anyhow::Result<(Vec<Job>, Option<PathBuf>)> {
     let mut guard = Protected::new();
-    for input in &args.inputs {
-        guard.input(input, "input photograph");
-    }
     if let Some(m) = &args.model {
         guard.input(m, "model");
     }
@@ -97,25 +164,31 @@ fn plan(args: &Args, batch: bool) -> anyhow::Result<Vec<Job>> {
             bail!("--preview takes one input, not a batch");
         }
         if !args.output.is_dir() {
+            let why = match args.inputs.iter().find(|p| p.is_dir()) {
+                Some(folder) => format!("the input {} is a folder", folder.display()),
+                None => "there are several inputs".to_string(),
+            };
             bail!(
-                "{}: with several inputs, -o must be an existing folder",
+                "{}: {why}, so -o must be an existing folder",
                 args.output.display()
             );
         }
         if !matches!(args.format.as_str(), "exr" | "png" | "npy") {
             bail!("--format {}: use exr, png or npy", args.format);
         }
-        let outputs = dme::batch::output_paths(&args.inputs, &args.output, &args.format);
-        args.inputs
-            .iter()
-            .zip(outputs)
-            .map(|(input, output)| Job {
-                input: input.clone(),
-                output,
-                preview: None,
-            })
-            .collect()
+        let inputs = dme::batch::collect_inputs(&args.inputs, args.glob.as_deref())?;
+        if inputs.is_empty() {
+            bail!("no photographs found in the inputs (PNG, JPEG, TIFF or EXR files)");
+        }
+        let jobs = dme::batch::plan(&inputs, &args.output, &args.format)?;
+        match args.shard {
+            Some(shard) => shard.take(jobs),
+            None => jobs,
+        }
     } else {
+        if args.glob.is_some() || args.shard.is_some() || args.skip_existing {
+            bail!("--glob, --shard and --skip-existing are for several inputs or a folder");
+        }
         MapFormat::from_path(&args.output)?;
         dme::imageio::check_output_path(&args.output)?;
         if let Some(p) = &args.preview {
@@ -130,22 +203,26 @@ fn plan(args: &Args, batch: bool) -> anyhow::Result<Vec<Job>> {
         vec![Job {
             input: args.inputs[0].clone(),
             output: args.output.clone(),
-            preview: args.preview.clone(),
         }]
     };
     for job in &jobs {
+        guard.input(&job.input, "input photograph");
+    }
+    for job in &jobs {
         guard.check_output(&job.output, "map")?;
-        if let Some(p) = &job.preview {
-            guard.check_output(p, "preview")?;
+        if MapFormat::from_path(&job.output)? == MapFormat::Npy {
+            guard.check_output(&dme::imageio::npy_sidecar(&job.output), "map's metadata")?;
         }
     }
-    Ok(jobs)
+    if let Some(p) = &args.preview {
+        guard.check_output(p, "preview")?;
+    }
+    Ok((jobs, args.preview.clone()))
 }
 
 /// The default method: the full method (L2oris+RTF_K+Basis) with the shipped model, else
-/// RTF_K, else ML_2oris. The shipped full model measured lower MSE than RTF_K on the
-/// synthetic test split and the realistic sets (docs/RESULTS.md); `--method rtf` is faster
-/// (no edge maps).
+/// RTF_K, else ML_2oris: the shipped full model measures the lowest error (docs/RESULTS.md);
+/// `--method rtf` is faster (no edge maps).
 pub fn default_method() -> Method {
     if dme::rtf::Model::embedded(true).is_some() {
         Method::Full
@@ -192,36 +269,51 @@ pub fn load_model(method: Method, path: Option<&Path>) -> anyhow::Result<Option<
     Ok(Some(model))
 }
 
-fn estimate_one(
-    job: &Job,
-    method: Method,
-    args: &Args,
-    options: &EstimateOptions,
-    model: Option<&dme::rtf::Model>,
-) -> anyhow::Result<()> {
-    let start = std::time::Instant::now();
-    let mut timings = Timings::default();
-    let image = timings.time("load", || args.read.load(&job.input))?;
-    let image = args.read.luminance(&image);
-    let map = dme::estimate(&image, method, options, model, &mut timings)
-        .with_context(|| format!("{}", job.input.display()))?;
-    if let Some(dir) = job.output.parent() {
-        if !dir.as_os_str().is_empty() && !dir.is_dir() {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("{}: cannot create its folder", job.output.display()))?;
+impl RunContext<'_> {
+    fn estimate_one(&self, job: &Job, preview: Option<&Path>) -> anyhow::Result<()> {
+        let args = self.args;
+        let start = std::time::Instant::now();
+        let mut timings = Timings::default();
+        let photo = timings.time("load", || args.read.load(&job.input))?;
+        let image = args.read.luminance(&photo);
+        let map = dme::estimate(&image, self.method, self.options, self.model, &mut timings)
+            .with_context(|| format!("{}", job.input.display()))?;
+        if let Some(dir) = job.output.parent() {
+            if !dir.as_os_str().is_empty() && !dir.is_dir() {
+                std::fs::create_dir_all(dir).with_context(|| {
+                    format!("{}: cannot create its folder", job.output.display())
+                })?;
+            }
         }
+        // The preview first: if it fails, no map claims the run succeeded.
+        if let Some(p) = preview {
+            timings.time("preview", || dme::preview::write_preview(p, &map))?;
+        }
+        let meta = MapMetadata {
+            units: args.units,
+            method: self.method.name().to_string(),
+            model: self.model_name.clone(),
+            input_transfer: Some(
+                photo
+                    .transfer_as(&args.read.input_transfer)
+                    .map_or("encoded".to_string(), |t| t.to_string()),
+            ),
+            dme_version: env!("CARGO_PKG_VERSION").to_string(),
+            source: Some(job.input.display().to_string()),
+            width: map.width,
+            height: map.height,
+            details: Default::default(),
+        };
+        timings.time("write", || {
+            dme::imageio::write_map_with(&job.output, &map, &meta)
+        })?;
+        if args.timings {
+            eprintln!(
+                "{}:\n{}",
+                job.input.display(),
+                timings.report_with_total(start.elapsed())
+            );
+        }
+        Ok(())
     }
-    // The preview first: if it fails, no map claims the run succeeded.
-    if let Some(p) = &job.preview {
-        timings.time("preview", || dme::preview::write_preview(p, &map))?;
-    }
-    timings.time("write", || dme::imageio::write_map(&job.output, &map))?;
-    if args.timings {
-        eprintln!(
-            "{}:\n{}",
-            job.input.display(),
-            timings.report_with_total(start.elapsed())
-        );
-    }
-    Ok(())
 }

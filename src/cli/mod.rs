@@ -4,6 +4,7 @@ mod deblur;
 mod detect;
 mod estimate;
 mod eval;
+mod info;
 mod synth;
 mod train;
 
@@ -35,6 +36,8 @@ enum Command {
     Deblur(deblur::Args),
     /// Detect out-of-focus regions from a defocus map.
     Detect(detect::Args),
+    /// Show what a map file holds: size, units, how it was made, its values.
+    Info(info::Args),
 }
 
 pub fn main() -> ExitCode {
@@ -58,6 +61,7 @@ pub fn main() -> ExitCode {
         Command::Eval(a) => eval::run(a),
         Command::Deblur(a) => deblur::run(a),
         Command::Detect(a) => detect::run(a),
+        Command::Info(a) => info::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

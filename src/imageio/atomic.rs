@@ -33,7 +33,13 @@ pub fn remove_in_progress() {
     };
     for p in list {
         if p.is_dir() {
-            let _ = std::fs::remove_dir_all(&p);
+            // Other threads may still be writing into it: try again until it is gone.
+            for _ in 0..20 {
+                if std::fs::remove_dir_all(&p).is_ok() || !p.exists() {
+                    break;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
         } else {
             let _ = std::fs::remove_file(&p);
         }

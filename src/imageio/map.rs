@@ -46,26 +46,229 @@ impl MapFormat {
     }
 }
 
+/// What a map's values measure.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Units {
+    /// Radius of the disk PSF, in pixels (what dme estimates).
+    #[default]
+    Radius,
+    /// σ of the Gaussian that blurs like the disk (Karaali & Jung's table, docs/DESIGN.md §1;
+    /// beyond its last entry, σ = r/2 + (σ₆ − 3), a disk's σ growing as r/2).
+    Sigma,
+    /// Diameter of the circle of confusion, in pixels (2r).
+    Diameter,
+}
+
+impl Units {
+    pub fn from_radius(self, r: f32) -> f32 {
+        match self {
+            Units::Radius => r,
+            Units::Diameter => 2.0 * r,
+            Units::Sigma => {
+                let top = crate::psf::radius_to_sigma(6.0);
+                if r > 6.0 {
+                    (top + 0.5 * (r as f64 - 6.0)) as f32
+                } else {
+                    crate::psf::radius_to_sigma(r as f64) as f32
+                }
+            }
+        }
+    }
+
+    pub fn to_radius(self, v: f32) -> f32 {
+        match self {
+            Units::Radius => v,
+            Units::Diameter => 0.5 * v,
+            Units::Sigma => {
+                let top = crate::psf::radius_to_sigma(6.0);
+                if v as f64 > top {
+                    (6.0 + 2.0 * (v as f64 - top)) as f32
+                } else {
+                    crate::psf::sigma_to_radius(v as f64) as f32
+                }
+            }
+        }
+    }
+}
+
+impl std::str::FromStr for Units {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "radius" => Ok(Units::Radius),
+            "sigma" => Ok(Units::Sigma),
+            "diameter" => Ok(Units::Diameter),
+            other => Err(format!(
+                "unknown units '{other}' (radius, sigma or diameter)"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Units {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Units::Radius => "radius",
+            Units::Sigma => "sigma",
+            Units::Diameter => "diameter",
+        })
+    }
+}
+
+/// What a map file says about itself: stored in the EXR header (attribute `dme`), a PNG
+/// iTXt chunk (keyword `dme`), or for `.npy` a sidecar `<name>.npy.json`.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MapMetadata {
+    /// What the values measure.
+    pub units: Units,
+    /// The method that estimated the map.
+    pub method: String,
+    /// The model of the RTF methods (its file, or "shipped", and a checksum of its content).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<String>,
+    /// How the photograph's values were read (its tone curve).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_transfer: Option<String>,
+    pub dme_version: String,
+    /// The photograph the map is of.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+    pub width: usize,
+    pub height: usize,
+    /// Anything else the estimator reports (noise level, pyramid levels, …).
+    #[serde(default, skip_serializing_if = "serde_json::Map::is_empty")]
+    pub details: serde_json::Map<String, serde_json::Value>,
+}
+
+impl MapMetadata {
+    /// As JSON with every non-ASCII character escaped (EXR text attributes are Latin-1).
+    fn to_ascii_json(&self) -> String {
+        let json = serde_json::to_string(self).unwrap_or_default();
+        let mut out = String::with_capacity(json.len());
+        for c in json.chars() {
+            if c.is_ascii() {
+                out.push(c);
+            } else {
+                let mut buf = [0u16; 2];
+                for unit in c.encode_utf16(&mut buf) {
+                    out.push_str(&format!("\\u{unit:04x}"));
+                }
+            }
+        }
+        out
+    }
+}
+
+/// The sidecar file holding an `.npy` map's metadata.
+pub fn npy_sidecar(path: &Path) -> std::path::PathBuf {
+    let mut name = path.as_os_str().to_os_string();
+    name.push(".json");
+    std::path::PathBuf::from(name)
+}
+
+/// Write a defocus map of radii in the format given by the extension of `path`, converted to
+/// `meta.units`, with its metadata.
+pub fn write_map_with(path: &Path, radii: &Plane, meta: &MapMetadata) -> Result<()> {
+    let values = radii.map(|r| meta.units.from_radius(r));
+    match MapFormat::from_path(path)? {
+        MapFormat::Exr => write_exr_with(path, &values, Some(meta)),
+        MapFormat::Png16 => write_png_map(path, &values, Some(meta)),
+        MapFormat::Npy => {
+            let text = serde_json::to_string_pretty(meta)
+                .map_err(|e| DmeError::output(path, e.to_string()))?;
+            let sidecar = npy_sidecar(path);
+            write_npy(path, &values)?;
+            write_atomic(&sidecar, |w| {
+                w.write_all(text.as_bytes())
+                    .map_err(|e| DmeError::output(&sidecar, io_reason(&e)))
+            })
+        }
+    }
+}
+
+/// The metadata of a map file written by dme (`None` when it has none).
+pub fn read_map_metadata(path: &Path) -> Result<Option<MapMetadata>> {
+    let text = match MapFormat::from_path(path)
+        .map_err(|_| DmeError::input(path, "unknown map extension (.exr, .png, .npy)"))?
+    {
+        MapFormat::Exr => {
+            let bytes = read_bounded(path, 4 << 30, "map", |_| Ok(()))?;
+            let meta = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(&bytes), false)
+                .map_err(|e| DmeError::input(path, format!("cannot read EXR header: {e}")))?;
+            meta.headers.first().and_then(|h| {
+                match h.own_attributes.other.get(&exr::prelude::Text::from("dme")) {
+                    Some(exr::meta::attribute::AttributeValue::Text(t)) => Some(t.to_string()),
+                    _ => None,
+                }
+            })
+        }
+        MapFormat::Png16 => {
+            let bytes = read_bounded(
+                path,
+                ReadOptions::default().max_image_bytes(),
+                "map",
+                |_| Ok(()),
+            )?;
+            let reader = png::Decoder::new(std::io::Cursor::new(&bytes))
+                .read_info()
+                .map_err(|e| DmeError::input(path, format!("cannot read PNG: {e}")))?;
+            let info = reader.info();
+            info.utf8_text
+                .iter()
+                .find(|t| t.keyword == "dme")
+                .and_then(|t| t.get_text().ok())
+        }
+        MapFormat::Npy => {
+            let sidecar = npy_sidecar(path);
+            if sidecar.is_file() {
+                Some(
+                    String::from_utf8(read_bounded(&sidecar, 1 << 20, "metadata", |_| Ok(()))?)
+                        .map_err(|_| DmeError::input(&sidecar, "metadata is not UTF-8"))?,
+                )
+            } else {
+                None
+            }
+        }
+    };
+    text.map(|t| {
+        serde_json::from_str(&t)
+            .map_err(|e| DmeError::input(path, format!("unreadable dme metadata: {e}")))
+    })
+    .transpose()
+}
+
 /// Write a defocus map in the format given by the extension of `path`.
 pub fn write_map(path: &Path, map: &Plane) -> Result<()> {
     match MapFormat::from_path(path)? {
         MapFormat::Exr => write_exr(path, map),
-        MapFormat::Png16 => {
-            let scaled = map.map(|r| r * PNG_MAP_SCALE / 65535.0);
-            super::photo::write_grey_png(path, &scaled, 16)
-        }
+        MapFormat::Png16 => write_png_map(path, map, None),
         MapFormat::Npy => write_npy(path, map),
     }
 }
 
 /// Single-channel float EXR, channel `Y`.
 pub fn write_exr(path: &Path, map: &Plane) -> Result<()> {
+    write_exr_with(path, map, None)
+}
+
+fn write_exr_with(path: &Path, map: &Plane, meta: Option<&MapMetadata>) -> Result<()> {
     use exr::prelude::*;
     let channels = AnyChannels::sort(smallvec::smallvec![AnyChannel::new(
         "Y",
         FlatSamples::F32(map.data.clone())
     )]);
-    let image = Image::from_channels((map.width, map.height), channels);
+    let mut image = Image::from_channels((map.width, map.height), channels);
+    if let Some(meta) = meta {
+        let attrs = &mut image.layer_data.attributes;
+        attrs.software_name = Text::new_or_none(format!("dme {}", meta.dme_version));
+        if let Some(text) = Text::new_or_none(meta.to_ascii_json()) {
+            attrs.other.insert(
+                Text::from("dme"),
+                exr::meta::attribute::AttributeValue::Text(text),
+            );
+        }
+    }
     write_atomic(path, |w| {
         let mut buf = Vec::new();
         image
@@ -86,6 +289,30 @@ pub fn write_npy(path: &Path, map: &Plane) -> Result<()> {
     write_atomic(path, |w| {
         arr.write_npy(w)
             .map_err(|e| DmeError::output(path, e.to_string()))
+    })
+}
+
+/// 16-bit grey PNG of `values` × [`PNG_MAP_SCALE`], with the metadata in an iTXt chunk.
+fn write_png_map(path: &Path, values: &Plane, meta: Option<&MapMetadata>) -> Result<()> {
+    let failed = |e: &dyn std::fmt::Display| DmeError::output(path, e.to_string());
+    let samples: Vec<u8> = values
+        .data
+        .iter()
+        .flat_map(|&v| ((v * PNG_MAP_SCALE).round().clamp(0.0, 65535.0) as u16).to_be_bytes())
+        .collect();
+    write_atomic(path, |w| {
+        let mut encoder = png::Encoder::new(w, values.width as u32, values.height as u32);
+        encoder.set_color(png::ColorType::Grayscale);
+        encoder.set_depth(png::BitDepth::Sixteen);
+        if let Some(meta) = meta {
+            let json = serde_json::to_string(meta).map_err(|e| failed(&e))?;
+            encoder
+                .add_itxt_chunk("dme".into(), json)
+                .map_err(|e| failed(&e))?;
+        }
+        let mut writer = encoder.write_header().map_err(|e| failed(&e))?;
+        writer.write_image_data(&samples).map_err(|e| failed(&e))?;
+        writer.finish().map_err(|e| failed(&e))
     })
 }
 
@@ -125,6 +352,22 @@ pub fn read_map(path: &Path, check: MapCheck) -> Result<Plane> {
         MapFormat::Exr => read_exr_checked(path, check)?,
         MapFormat::Npy => read_npy(path, check)?,
         MapFormat::Png16 => read_png_map(path, check)?,
+    };
+    // A dme map says what its values measure: radii are what every command works with.
+    let map = match read_map_metadata(path)? {
+        Some(meta) => {
+            if (meta.width, meta.height) != (map.width, map.height) {
+                return Err(DmeError::input(
+                    path,
+                    format!(
+                        "its metadata says {}×{} but it holds {}×{} values",
+                        meta.width, meta.height, map.width, map.height
+                    ),
+                ));
+            }
+            map.map(|v| meta.units.to_radius(v))
+        }
+        None => map,
     };
     check_radii(path, &map)?;
     Ok(map)
@@ -377,6 +620,54 @@ mod tests {
                 0o044,
                 "group/other can read outputs: {mode:o}"
             );
+        }
+    }
+
+    #[test]
+    fn metadata_and_units_round_trip_in_every_format() {
+        let dir = tempfile::tempdir().unwrap();
+        let map = Plane::from_fn(21, 9, |x, y| 0.5 + 0.3 * (x + y) as f32);
+        for units in [Units::Radius, Units::Sigma, Units::Diameter] {
+            let meta = MapMetadata {
+                units,
+                method: "full".into(),
+                source: Some("photo café.jpg".into()),
+                dme_version: "test".into(),
+                width: 21,
+                height: 9,
+                ..MapMetadata::default()
+            };
+            for ext in ["exr", "png", "npy"] {
+                let p = dir.path().join(format!("m-{units}.{ext}"));
+                write_map_with(&p, &map, &meta).unwrap();
+                assert_eq!(
+                    read_map_metadata(&p).unwrap().as_ref(),
+                    Some(&meta),
+                    "{ext}"
+                );
+                let back = read_map(&p, MapCheck::of_size(21, 9)).unwrap();
+                // PNG stores 1/1000 px; σ → r goes through the table's interpolation.
+                let tol = if ext == "png" { 3e-3 } else { 1e-4 };
+                for (a, b) in back.data.iter().zip(&map.data) {
+                    assert!((a - b).abs() <= tol, "{units} {ext}: {a} vs {b}");
+                }
+            }
+        }
+        // A map written without metadata reads as radii.
+        let p = dir.path().join("plain.exr");
+        write_map(&p, &map).unwrap();
+        assert_eq!(read_map_metadata(&p).unwrap(), None);
+    }
+
+    #[test]
+    fn sigma_follows_the_table_and_beyond_it_half_the_radius() {
+        assert!((Units::Sigma.from_radius(2.0) - 1.125).abs() < 1e-6);
+        assert!((Units::Sigma.from_radius(0.5) - 0.3).abs() < 1e-6);
+        let s = Units::Sigma.from_radius(20.0);
+        assert!((s - (3.275 + 7.0)).abs() < 1e-4, "{s}");
+        for r in [0.5f32, 1.3, 4.4, 6.0, 17.0, 48.0] {
+            let back = Units::Sigma.to_radius(Units::Sigma.from_radius(r));
+            assert!((back - r).abs() < 1e-4, "{r}: {back}");
         }
     }
 

@@ -110,6 +110,12 @@ impl Model {
         file::decode(&bytes).map_err(|m| DmeError::model(path, m))
     }
 
+    /// A short identifier of the model's content (a checksum of its file form), recorded in
+    /// the maps it makes.
+    pub fn id(&self) -> String {
+        format!("{:08x}", crc32fast::hash(&file::encode(self)))
+    }
+
     /// Write the model atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
         let bytes = file::encode(self);

@@ -444,21 +444,7 @@ fn tidy(v: f32) -> f64 {
     v.to_string().parse().unwrap_or(v as f64)
 }
 
-/// A progress bar on stderr, hidden when `show` is false or stderr is not a terminal.
-pub(crate) fn progress_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar {
-    use std::io::IsTerminal;
-    if !show || !std::io::stderr().is_terminal() {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new(len);
-    if let Ok(style) = indicatif::ProgressStyle::with_template(
-        "{prefix} [{bar:40}] {pos}/{len} {elapsed_precise} (eta {eta})",
-    ) {
-        bar.set_style(style.progress_chars("=> "));
-    }
-    bar.set_prefix(what.to_string());
-    bar
-}
+pub(crate) use crate::progress::progress_bar;
 
 #[cfg(test)]
 mod tests {
