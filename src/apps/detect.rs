@@ -6,8 +6,91 @@ use std::path::Path;
 use crate::error::{DmeError, Result};
 use crate::plane::Plane;
 
-/// β of the paper's Table 11 for the proposed method, the CLI default.
+/// β of the paper's Table 11 for the proposed method.
 pub const DEFAULT_BETA: f32 = 0.2;
+
+/// Radius threshold of [`Rule::Radius`], in pixels.
+pub const DEFAULT_RADIUS: f32 = 1.5;
+
+/// How the threshold τ of a map is chosen (`dme detect --rule`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[serde(rename_all = "kebab-case", tag = "rule", content = "value")]
+pub enum Rule {
+    /// The paper's τ = (1 − β)·d_min + β·d_max: relative to the map's extremes, so an image
+    /// that is all in focus (or all blurred) is still split in two.
+    Beta(f32),
+    /// A fixed radius τ in pixels: a pixel is blurred when its disk is wider than that.
+    Radius(f32),
+    /// Otsu's threshold of the map's histogram (the split with the largest between-class
+    /// variance), clamped to at least [`MIN_OTSU_RADIUS`].
+    Otsu,
+}
+
+/// Otsu never calls blurred a pixel whose disk is a single pixel wide.
+pub const MIN_OTSU_RADIUS: f32 = 1.0;
+
+impl Rule {
+    /// τ of `map` under this rule.
+    pub fn threshold(&self, map: &Plane) -> f32 {
+        match *self {
+            Rule::Beta(beta) => threshold(map, beta),
+            Rule::Radius(r) => r,
+            Rule::Otsu => otsu(map).max(MIN_OTSU_RADIUS),
+        }
+    }
+
+    pub fn name(&self) -> String {
+        match self {
+            Rule::Beta(b) => format!("beta {b}"),
+            Rule::Radius(r) => format!("radius {r} px"),
+            Rule::Otsu => "otsu".into(),
+        }
+    }
+}
+
+/// The mask of `map` under `rule`: 1 = blurred (d > τ), 0 = in focus.
+pub fn mask_by_rule(map: &Plane, rule: &Rule) -> Plane {
+    let tau = rule.threshold(map);
+    map.map(|d| if d > tau { 1.0 } else { 0.0 })
+}
+
+/// Otsu's threshold of the finite values of `map` (256 bins over their range).
+pub fn otsu(map: &Plane) -> f32 {
+    let vals: Vec<f32> = map.data.iter().copied().filter(|v| v.is_finite()).collect();
+    let (lo, hi) = vals
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    if vals.is_empty() || hi <= lo {
+        return f32::INFINITY;
+    }
+    const BINS: usize = 256;
+    let width = (hi - lo) / BINS as f32;
+    let mut hist = [0usize; BINS];
+    for &v in &vals {
+        hist[(((v - lo) / width) as usize).min(BINS - 1)] += 1;
+    }
+    let total = vals.len() as f64;
+    let centre = |k: usize| lo as f64 + (k as f64 + 0.5) * width as f64;
+    let sum_all: f64 = (0..BINS).map(|k| hist[k] as f64 * centre(k)).sum();
+    let (mut w0, mut sum0, mut best, mut best_k) = (0.0f64, 0.0f64, -1.0f64, 0usize);
+    for k in 0..BINS - 1 {
+        w0 += hist[k] as f64;
+        sum0 += hist[k] as f64 * centre(k);
+        let w1 = total - w0;
+        if w0 == 0.0 || w1 == 0.0 {
+            continue;
+        }
+        let (m0, m1) = (sum0 / w0, (sum_all - sum0) / w1);
+        let between = w0 * w1 * (m0 - m1) * (m0 - m1);
+        if between > best {
+            best = between;
+            best_k = k;
+        }
+    }
+    lo + (best_k + 1) as f32 * width
+}
 
 /// Ground truth from a defocus map: a pixel is "defocused" when its true radius exceeds this
 /// (a disk of radius ≤ 1.5 px spans at most 3×3 pixels and reads as in focus).
@@ -66,6 +149,25 @@ pub fn write_mask(path: &Path, mask: &Plane) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn otsu_splits_two_populations_and_radius_is_fixed() {
+        let map = Plane::from_fn(40, 10, |x, _| if x < 25 { 0.6 } else { 4.0 });
+        let t = otsu(&map);
+        assert!(t > 0.6 && t <= 4.0, "{t}");
+        let mask = mask_by_rule(&map, &Rule::Otsu);
+        assert_eq!(mask.data.iter().filter(|&&m| m > 0.5).count(), 150);
+        // An all-sharp image: β still splits it, a radius rule does not.
+        let sharp = Plane::from_fn(40, 10, |x, _| 0.5 + 0.01 * x as f32);
+        let beta = mask_by_rule(&sharp, &Rule::Beta(0.2));
+        assert!(beta.data.iter().any(|&m| m > 0.5));
+        let radius = mask_by_rule(&sharp, &Rule::Radius(1.5));
+        assert!(radius.data.iter().all(|&m| m == 0.0));
+        assert!(mask_by_rule(&sharp, &Rule::Otsu)
+            .data
+            .iter()
+            .all(|&m| m == 0.0));
+    }
 
     #[test]
     fn threshold_and_mask_on_a_hand_made_map() {

@@ -10,7 +10,10 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use super::deblur::{deblur_planes, DeblurConfig};
-use super::detect::{detection_mask, read_mask, truth_mask_from_map, BLURRED_ABOVE_RADIUS};
+use super::detect::{
+    detection_mask, mask_by_rule, read_mask, truth_mask_from_map, Rule, BLURRED_ABOVE_RADIUS,
+    DEFAULT_BETA, DEFAULT_RADIUS,
+};
 use super::metrics::{pr_auc, psnr, ssim, Confusion, PrPoint};
 use crate::dataset::{Dataset, Entry};
 use crate::error::{DmeError, Result};
@@ -312,6 +315,8 @@ pub struct DetectEvalOptions {
     pub truth: TruthMasks,
     /// β is swept over `steps + 1` evenly spaced values in [0, 1].
     pub beta_steps: usize,
+    /// The rules whose accuracy is reported beside each image's best threshold.
+    pub rules: Vec<Rule>,
 }
 
 impl Default for DetectEvalOptions {
@@ -320,8 +325,22 @@ impl Default for DetectEvalOptions {
             split: None,
             truth: TruthMasks::default(),
             beta_steps: 100,
+            rules: vec![
+                Rule::Beta(DEFAULT_BETA),
+                Rule::Radius(1.0),
+                Rule::Radius(DEFAULT_RADIUS),
+                Rule::Radius(2.0),
+                Rule::Otsu,
+            ],
         }
     }
+}
+
+/// Mean accuracy of one rule, and its distance to the best threshold of every image.
+#[derive(Clone, Debug, Serialize)]
+pub struct RuleAccuracy {
+    pub rule: String,
+    pub accuracy: f64,
 }
 
 /// One method's detection results: the β of best mean accuracy (Table 11), the area under the
@@ -333,6 +352,10 @@ pub struct MethodDetection {
     pub best_accuracy: f64,
     pub auc: f64,
     pub curve: Vec<PrPoint>,
+    /// Mean accuracy of each rule at its fixed setting.
+    pub rules: Vec<RuleAccuracy>,
+    /// Mean over images of each image's best accuracy over every threshold (an oracle).
+    pub per_image_best: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -366,6 +389,8 @@ pub fn detect_evaluation(
     for &method in methods {
         // Sums over images of precision, recall, accuracy at every β.
         let mut sums = vec![[0.0f64; 3]; betas.len()];
+        let mut rule_sums = vec![0.0f64; options.rules.len()];
+        let mut oracle = 0.0f64;
         for (entry, truth) in entries.iter().zip(&truths) {
             let map = maps(entry, method)?;
             if !map.same_size(truth) {
@@ -383,6 +408,10 @@ pub fn detect_evaluation(
                 s[1] += c.recall();
                 s[2] += c.accuracy();
             }
+            for (s, rule) in rule_sums.iter_mut().zip(&options.rules) {
+                *s += Confusion::of(&mask_by_rule(&map, rule), truth).accuracy();
+            }
+            oracle += best_threshold_accuracy(&map, truth);
         }
         let n = entries.len() as f64;
         let curve: Vec<PrPoint> = sums
@@ -406,6 +435,16 @@ pub fn detect_evaluation(
             best_accuracy: best.accuracy,
             auc: pr_auc(&curve),
             curve,
+            rules: options
+                .rules
+                .iter()
+                .zip(&rule_sums)
+                .map(|(r, s)| RuleAccuracy {
+                    rule: r.name(),
+                    accuracy: s / n,
+                })
+                .collect(),
+            per_image_best: oracle / n,
         });
     }
     let truth = match &options.truth {
@@ -419,6 +458,32 @@ pub fn detect_evaluation(
         truth,
         methods: results,
     })
+}
+
+/// The best accuracy any threshold reaches on one image (every distinct map value tried, by
+/// sorting the pixels once).
+fn best_threshold_accuracy(map: &Plane, truth: &Plane) -> f64 {
+    let mut pairs: Vec<(f32, bool)> = map
+        .data
+        .iter()
+        .zip(&truth.data)
+        .map(|(&d, &t)| (d, t > 0.5))
+        .collect();
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let n = pairs.len() as f64;
+    let blurred = pairs.iter().filter(|p| p.1).count() as f64;
+    // τ below every value: everything blurred, accuracy = share of blurred pixels.
+    let (mut correct, mut best) = (blurred, blurred);
+    let mut i = 0;
+    while i < pairs.len() {
+        let v = pairs[i].0;
+        while i < pairs.len() && pairs[i].0 == v {
+            correct += if pairs[i].1 { -1.0 } else { 1.0 };
+            i += 1;
+        }
+        best = best.max(correct);
+    }
+    best / n
 }
 
 fn truth_mask(ds: &Dataset, entry: &Entry, truth: &TruthMasks) -> Result<Plane> {
@@ -476,11 +541,24 @@ impl DetectReport {
                 format!("{:.3}", m.auc),
             ]);
         }
+        // Accuracy of every rule at its fixed setting, beside each image's best threshold.
+        let mut rules = vec![vec!["method".to_string()]];
+        if let Some(first) = self.methods.first() {
+            rules[0].extend(first.rules.iter().map(|r| r.rule.clone()));
+            rules[0].push("best per image".into());
+        }
+        for m in &self.methods {
+            let mut row = vec![m.method.clone()];
+            row.extend(m.rules.iter().map(|r| format!("{:.3}", r.accuracy)));
+            row.push(format!("{:.3}", m.per_image_best));
+            rules.push(row);
+        }
         format!(
-            "Blur detection on {} images (ground truth: {})\n{}",
+            "Blur detection on {} images (ground truth: {})\n{}\nAccuracy by rule (dme detect --rule):\n{}",
             self.images,
             self.truth,
-            layout(&lines)
+            layout(&lines),
+            layout(&rules)
         )
     }
 }

@@ -9,9 +9,13 @@ use super::deblur::{require_png, MapSource};
 
 #[derive(clap::Args)]
 #[command(
-    after_long_help = "The mask is 255 where d > τ (blurred, the CUHK convention) and 0 \
-elsewhere, τ = (1 − β)·d_min + β·d_max of the map.\n\nExamples:\n  dme detect photo.png -o mask.png\n  \
-dme detect photo.png --map map.exr -o mask.png --beta 0.3"
+    after_long_help = "The mask is 255 where the radius d > τ (blurred, the CUHK convention) and \
+0 elsewhere. The rule sets τ: radius (a fixed radius in px, the default: measured best on every \
+set with ground truth, docs/RESULTS.md), otsu (the map's own two-class split), or beta (the \
+paper's τ = (1 − β)·d_min + β·d_max, which splits even an all-sharp photograph in two).\n\n\
+Examples:\n  dme detect fixtures/coffee.png -o mask.png\n  \
+dme detect photo.png --map map.exr -o mask.png --rule otsu\n  \
+dme detect photo.png -o mask.png --rule beta --beta 0.2      (the paper's Table 11)"
 )]
 pub struct Args {
     #[command(flatten)]
@@ -19,9 +23,22 @@ pub struct Args {
     /// Output mask (8-bit grey .png, 255 = blurred).
     #[arg(short, long)]
     output: PathBuf,
-    /// Threshold position β in [0, 1] between the map's minimum and maximum.
+    /// How τ is chosen: radius, otsu or beta.
+    #[arg(long, default_value = "radius")]
+    rule: RuleName,
+    /// With --rule radius: τ in pixels.
+    #[arg(long, value_name = "PX", default_value_t = dme::apps::detect::DEFAULT_RADIUS)]
+    radius: f32,
+    /// With --rule beta: τ's position β in [0, 1] between the map's minimum and maximum.
     #[arg(long, default_value_t = dme::apps::detect::DEFAULT_BETA)]
     beta: f32,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum RuleName {
+    Radius,
+    Otsu,
+    Beta,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -29,11 +46,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&args.beta) {
         bail!("--beta {} is outside [0, 1]", args.beta);
     }
+    if !(0.5..=dme::imageio::MAX_MAP_RADIUS).contains(&args.radius) {
+        bail!(
+            "--radius {} is outside [0.5, {}] px",
+            args.radius,
+            dme::imageio::MAX_MAP_RADIUS
+        );
+    }
+    let rule = match args.rule {
+        RuleName::Radius => dme::apps::detect::Rule::Radius(args.radius),
+        RuleName::Otsu => dme::apps::detect::Rule::Otsu,
+        RuleName::Beta => dme::apps::detect::Rule::Beta(args.beta),
+    };
     args.source.check_output(&args.output, "mask")?;
     let mut timings = Timings::default();
     let image = args.source.read.load(&args.source.input)?;
     let map = args.source.obtain_map(&image, &mut timings)?;
-    let mask = dme::apps::detection_mask(&map, args.beta);
+    let mask = dme::apps::detect::mask_by_rule(&map, &rule);
     dme::apps::detect::write_mask(&args.output, &mask)?;
     Ok(())
 }
