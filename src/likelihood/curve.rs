@@ -10,10 +10,45 @@ pub const LANES: usize = 16;
 const S_FLOOR: f32 = 1e-12;
 const LN_2PI: f32 = 1.837_877;
 
-/// Spectra of one orientation subset for one image: `blur[j][i]`, `noise[i]` (σ_z² included).
+/// Spectra of one orientation subset for one image: `blur[j][i]`, `noise[i]` (σ_z² included),
+/// and the same in units of the noise, which the one-pass kernel works in.
 pub struct SubsetTables<'a> {
     pub blur: &'a [Vec<f32>],
     pub noise: Vec<f32>,
+    /// a_i(r_j) / b_i: with it every variance is v'_i = s·a'_i + 1 ≥ 1, so a product of a few
+    /// of them neither underflows nor (below [`PRODUCT_CAP`]) overflows.
+    pub scaled_blur: Vec<Vec<f32>>,
+    /// 1 / b_i.
+    pub inv_noise: Vec<f32>,
+    /// n ln 2π + Σ ln b_i: the part of Σ ln(2π v_i) that the scaling takes out.
+    pub log_const: f32,
+}
+
+impl<'a> SubsetTables<'a> {
+    pub fn new(blur: &'a [Vec<f32>], noise: Vec<f32>) -> SubsetTables<'a> {
+        // A zero noise spectrum (σ_z = 0 is floored before this, so only a degenerate filter)
+        // must not divide by zero.
+        let noise: Vec<f32> = noise
+            .into_iter()
+            .map(|b| b.max(f32::MIN_POSITIVE))
+            .collect();
+        let inv_noise: Vec<f32> = noise.iter().map(|b| 1.0 / b).collect();
+        let scaled_blur = blur
+            .iter()
+            .map(|a| a.iter().zip(&inv_noise).map(|(a, ib)| a * ib).collect())
+            .collect();
+        let log_const = noise
+            .iter()
+            .map(|&b| LN_2PI as f64 + (b as f64).ln())
+            .sum::<f64>() as f32;
+        SubsetTables {
+            blur,
+            noise,
+            scaled_blur,
+            inv_noise,
+            log_const,
+        }
+    }
 }
 
 /// Fixed-point settings.
@@ -22,6 +57,18 @@ pub struct FixedPoint {
     pub max_iterations: usize,
     pub tolerance: f32,
 }
+
+impl FixedPoint {
+    /// One update of s per radius takes [`accumulate_subset_one_pass`], more the iterated
+    /// kernel with its tolerance and safeguard.
+    pub fn one_pass(&self) -> bool {
+        self.max_iterations <= 1
+    }
+}
+
+/// Largest scaled variance a product of four takes as is (2^31): 4 × 31 bits stay below the
+/// f32 exponent range. Only the log term sees the cap, only where s·a_i > 2·10⁹·b_i.
+pub const PRODUCT_CAP: f32 = 2_147_483_648.0;
 
 /// ln x for positive normal x, vectorisable (no libm call): exponent from the bits, and
 /// ln m = 2·atanh((m−1)/(m+1)) by its odd series on m ∈ [0.75, 1.5) (error < 1e-8).
@@ -43,6 +90,109 @@ pub fn fast_ln(x: f32) -> f32 {
 /// `p[i]` holds the responses of filter i for the chunk's lanes.
 #[inline(always)]
 pub fn accumulate_subset<const FMA: bool>(
+    tables: &SubsetTables,
+    p: &[[f32; LANES]],
+    fp: FixedPoint,
+    curve: &mut [[f32; LANES]],
+) {
+    if fp.one_pass() {
+        accumulate_subset_one_pass::<FMA>(tables, p, curve)
+    } else {
+        accumulate_subset_iterated::<FMA>(tables, p, fp, curve)
+    }
+}
+
+/// Split a positive normal float into its mantissa in [1, 2) and its biased exponent.
+#[inline(always)]
+fn split_exponent(x: f32) -> (f32, i32) {
+    let bits = x.to_bits();
+    (
+        f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000),
+        (bits >> 23) as i32,
+    )
+}
+
+/// The one-update kernel: per radius one fixed-point update of s from the previous radius's,
+/// then the likelihood at the updated s — the arithmetic of [`accumulate_subset_iterated`]
+/// with one iteration, rearranged. In units of the noise (p′ = p/b, a′ = a/b, v′ = s·a′ + 1),
+/// per filter, with w = 1/v′ and t = a′w: s⁺ = Σ t w (p′ − 1) / Σ t², and
+/// L = −½ Σ (ln 2πb + ln v′ + p′w) at s⁺. The logs are taken of products of the scaled
+/// variances (all ≥ 1) with their exponents carried as integers: one log per subset and
+/// radius instead of one per four filters.
+#[inline(always)]
+pub fn accumulate_subset_one_pass<const FMA: bool>(
+    tables: &SubsetTables,
+    p: &[[f32; LANES]],
+    curve: &mut [[f32; LANES]],
+) {
+    let n = p.len();
+    let mut ps = vec![[0f32; LANES]; n];
+    let mut pm1 = vec![[0f32; LANES]; n];
+    for i in 0..n {
+        for l in 0..LANES {
+            ps[i][l] = p[i][l] * tables.inv_noise[i];
+            pm1[i][l] = ps[i][l] - 1.0;
+        }
+    }
+    let mut s = initial_s(tables, p);
+    for (j, a) in tables.scaled_blur.iter().enumerate() {
+        let (mut num, mut den) = ([0f32; LANES], [0f32; LANES]);
+        for i in 0..n {
+            for l in 0..LANES {
+                let w = 1.0 / fmadd::<FMA>(s[l], a[i], 1.0);
+                let t = a[i] * w;
+                num[l] = fmadd::<FMA>(t * w, pm1[i][l], num[l]);
+                den[l] = fmadd::<FMA>(t, t, den[l]);
+            }
+        }
+        for l in 0..LANES {
+            s[l] = (num[l] / den[l]).max(S_FLOOR);
+        }
+        let mut inv_sum = [0f32; LANES];
+        let mut prod = [1f32; LANES];
+        let mut exps = [0i32; LANES];
+        for i in 0..n {
+            for l in 0..LANES {
+                let v = fmadd::<FMA>(s[l], a[i], 1.0);
+                inv_sum[l] = fmadd::<FMA>(ps[i][l], 1.0 / v, inv_sum[l]);
+                prod[l] *= v.min(PRODUCT_CAP);
+            }
+            if i % 4 == 3 {
+                for l in 0..LANES {
+                    let (m, e) = split_exponent(prod[l]);
+                    prod[l] = m;
+                    exps[l] += e - 127;
+                }
+            }
+        }
+        for l in 0..LANES {
+            let (m, e) = split_exponent(prod[l]);
+            let log_sum = fast_ln(m) + (exps[l] + e - 127) as f32 * std::f32::consts::LN_2;
+            curve[j][l] += -0.5 * (tables.log_const + log_sum + inv_sum[l]);
+        }
+    }
+}
+
+/// s₀ = Σ(p − b)₊ / Σ a(r₀), clamped.
+#[inline(always)]
+fn initial_s(tables: &SubsetTables, p: &[[f32; LANES]]) -> [f32; LANES] {
+    let a0_sum: f32 = tables.blur[0].iter().sum();
+    let mut s = [0f32; LANES];
+    for (row, &b) in p.iter().zip(&tables.noise) {
+        for l in 0..LANES {
+            s[l] += (row[l] - b).max(0.0);
+        }
+    }
+    for v in s.iter_mut() {
+        *v = (*v / a0_sum).max(S_FLOOR);
+    }
+    s
+}
+
+/// The iterated kernel: up to `fp.max_iterations` fixed-point updates per radius, then the
+/// likelihood at the final s, exactly (two passes over the filters per radius at least).
+#[inline(always)]
+pub fn accumulate_subset_iterated<const FMA: bool>(
     tables: &SubsetTables,
     p: &[[f32; LANES]],
     fp: FixedPoint,
@@ -234,15 +384,141 @@ mod tests {
     }
 }
 
-/// AVX2 + FMA version of [`accumulate_subset`]: the same arithmetic, with the reciprocals of the
-/// inner loops taken by `rcp` + one Newton step (≈ 1e-7 relative) instead of divisions, which
-/// are the bottleneck of the portable version.
+/// AVX2 + FMA version of [`accumulate_subset`].
 ///
 /// # Safety
 /// The CPU must support AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 pub unsafe fn accumulate_subset_avx2(
+    tables: &SubsetTables,
+    p: &[[f32; LANES]],
+    fp: FixedPoint,
+    curve: &mut [[f32; LANES]],
+) {
+    if fp.one_pass() {
+        accumulate_subset_one_pass_avx2(tables, p, curve)
+    } else {
+        accumulate_subset_iterated_avx2(tables, p, fp, curve)
+    }
+}
+
+/// AVX2 + FMA version of [`accumulate_subset_one_pass`]: the same arithmetic, with the
+/// reciprocals taken by `rcp` + one Newton step (≈ 1e-7 relative) instead of divisions.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn accumulate_subset_one_pass_avx2(
+    tables: &SubsetTables,
+    p: &[[f32; LANES]],
+    curve: &mut [[f32; LANES]],
+) {
+    use std::arch::x86_64::*;
+    const HALF: usize = LANES / 2;
+    let n = p.len();
+    let rcp = |x: __m256| {
+        let r = _mm256_rcp_ps(x);
+        _mm256_mul_ps(r, _mm256_fnmadd_ps(x, r, _mm256_set1_ps(2.0)))
+    };
+    let one = _mm256_set1_ps(1.0);
+    let floor = _mm256_set1_ps(S_FLOOR);
+    let cap = _mm256_set1_ps(PRODUCT_CAP);
+    let mant_mask = _mm256_set1_epi32(0x007f_ffff);
+    let one_bits = _mm256_set1_epi32(0x3f80_0000);
+    let bias = _mm256_set1_epi32(127);
+    // Mantissa in [1, 2) and unbiased exponent of a positive normal float.
+    let split = |x: __m256| {
+        let bits = _mm256_castps_si256(x);
+        let m = _mm256_castsi256_ps(_mm256_or_si256(_mm256_and_si256(bits, mant_mask), one_bits));
+        (m, _mm256_sub_epi32(_mm256_srli_epi32(bits, 23), bias))
+    };
+    // Per filter and half chunk: [p′, p′ − 1], contiguous for the inner loops.
+    let mut rows: smallvec::SmallVec<[[[__m256; 2]; 2]; 64]> = smallvec::SmallVec::with_capacity(n);
+    for (row, &ib) in p.iter().zip(&tables.inv_noise) {
+        let half = |h: usize| {
+            let ps = _mm256_mul_ps(
+                _mm256_loadu_ps(row.as_ptr().add(h * HALF)),
+                _mm256_set1_ps(ib),
+            );
+            [ps, _mm256_sub_ps(ps, one)]
+        };
+        rows.push([half(0), half(1)]);
+    }
+    let s0 = initial_s(tables, p);
+    let mut s = [
+        _mm256_loadu_ps(s0.as_ptr()),
+        _mm256_loadu_ps(s0.as_ptr().add(HALF)),
+    ];
+    let log_const = _mm256_set1_ps(tables.log_const);
+    for (j, a) in tables.scaled_blur.iter().enumerate() {
+        assert!(a.len() >= n && rows.len() == n);
+        // Both halves of the chunk in one loop: two independent chains per sum, and the
+        // loop's own work shared by 16 lanes. (Indices are in range by the assert.)
+        let (mut num, mut den) = ([_mm256_setzero_ps(); 2], [_mm256_setzero_ps(); 2]);
+        for i in 0..n {
+            let ai = _mm256_set1_ps(*a.get_unchecked(i));
+            let row = rows.get_unchecked(i);
+            for h in 0..2 {
+                let w = rcp(_mm256_fmadd_ps(s[h], ai, one));
+                let t = _mm256_mul_ps(ai, w);
+                num[h] = _mm256_fmadd_ps(_mm256_mul_ps(t, w), row[h][1], num[h]);
+                den[h] = _mm256_fmadd_ps(t, t, den[h]);
+            }
+        }
+        for h in 0..2 {
+            s[h] = _mm256_max_ps(_mm256_div_ps(num[h], den[h]), floor);
+        }
+        // The likelihood at the updated s.
+        let mut inv_sum = [_mm256_setzero_ps(); 2];
+        let mut exps = [_mm256_setzero_si256(); 2];
+        let mut prod = [one; 2];
+        let mut i = 0;
+        while i < n {
+            let end = (i + 4).min(n);
+            for k in i..end {
+                let ak = _mm256_set1_ps(*a.get_unchecked(k));
+                let row = rows.get_unchecked(k);
+                for h in 0..2 {
+                    let v = _mm256_fmadd_ps(s[h], ak, one);
+                    inv_sum[h] = _mm256_fmadd_ps(row[h][0], rcp(v), inv_sum[h]);
+                    prod[h] = _mm256_mul_ps(prod[h], _mm256_min_ps(v, cap));
+                }
+            }
+            // Carry the products' exponents as integers: four variances at a time.
+            for h in 0..2 {
+                let (m, e) = split(prod[h]);
+                exps[h] = _mm256_add_epi32(exps[h], e);
+                prod[h] = m;
+            }
+            i = end;
+        }
+        for h in 0..2 {
+            let log_sum = _mm256_fmadd_ps(
+                _mm256_cvtepi32_ps(exps[h]),
+                _mm256_set1_ps(std::f32::consts::LN_2),
+                ln_avx2(prod[h]),
+            );
+            let total = _mm256_mul_ps(
+                _mm256_set1_ps(-0.5),
+                _mm256_add_ps(_mm256_add_ps(log_const, log_sum), inv_sum[h]),
+            );
+            let dst = curve[j].as_mut_ptr().add(h * HALF);
+            _mm256_storeu_ps(dst, _mm256_add_ps(_mm256_loadu_ps(dst), total));
+        }
+    }
+}
+
+/// AVX2 + FMA version of [`accumulate_subset_iterated`]: the same arithmetic, with the
+/// reciprocals of the inner loops taken by `rcp` + one Newton step (≈ 1e-7 relative) instead
+/// of divisions, which are the bottleneck of the portable version.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn accumulate_subset_iterated_avx2(
     tables: &SubsetTables,
     p: &[[f32; LANES]],
     fp: FixedPoint,
@@ -387,10 +663,7 @@ mod avx2_tests {
                     .collect()
             })
             .collect();
-        let tables = SubsetTables {
-            blur: &blur,
-            noise: (0..n).map(|i| 1e-4 * (1 + i) as f32).collect(),
-        };
+        let tables = SubsetTables::new(&blur, (0..n).map(|i| 1e-4 * (1 + i) as f32).collect());
         let p: Vec<[f32; LANES]> = (0..n)
             .map(|i| {
                 std::array::from_fn(|l| {
@@ -398,22 +671,74 @@ mod avx2_tests {
                 })
             })
             .collect();
-        let fp = FixedPoint {
-            max_iterations: 10,
-            tolerance: 1e-6,
-        };
-        let mut a = vec![[0f32; LANES]; radii];
-        let mut b = vec![[0f32; LANES]; radii];
-        accumulate_subset::<false>(&tables, &p, fp, &mut a);
-        unsafe { accumulate_subset_avx2(&tables, &p, fp, &mut b) };
-        for j in 0..radii {
-            for l in 0..LANES {
-                assert!(
-                    (a[j][l] - b[j][l]).abs() < 1e-3 * a[j][l].abs().max(1.0),
-                    "{j},{l}: {} vs {}",
-                    a[j][l],
-                    b[j][l]
+        // Both kernels: the one-pass (one update) and the iterated one.
+        for max_iterations in [1, 10] {
+            let fp = FixedPoint {
+                max_iterations,
+                tolerance: 1e-6,
+            };
+            let mut a = vec![[0f32; LANES]; radii];
+            let mut b = vec![[0f32; LANES]; radii];
+            accumulate_subset::<false>(&tables, &p, fp, &mut a);
+            unsafe { accumulate_subset_avx2(&tables, &p, fp, &mut b) };
+            for j in 0..radii {
+                for l in 0..LANES {
+                    assert!(
+                        (a[j][l] - b[j][l]).abs() < 1e-3 * a[j][l].abs().max(1.0),
+                        "{max_iterations}: {j},{l}: {} vs {}",
+                        a[j][l],
+                        b[j][l]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_one_pass_kernel_follows_the_iterated_one() {
+        // Realistic spectra, responses drawn from the model at several radii: the rearranged
+        // kernel computes what the iterated one does with one update, up to rounding.
+        use crate::likelihood::{gabor::GaborBank, spectra, Diagonals, Orientations};
+        let bank = GaborBank::new(41, Orientations::Two, Diagonals::Both);
+        let radii: Vec<f32> = (0..56).map(|i| 0.5 + 0.1 * i as f32).collect();
+        let sp = spectra::spectra_for(&bank, Orientations::Two, Diagonals::Both, &radii);
+        for sigma in [1e-3f32, 4e-3, 3e-2] {
+            for st in &sp.subsets {
+                let t = SubsetTables::new(
+                    &st.blur,
+                    st.noise.iter().map(|b| b * sigma * sigma).collect(),
                 );
+                let n = t.noise.len();
+                // Lane l: true radius index 3 + 3l, gradient variance 0.001…0.1, with ±40 %
+                // noise on every response.
+                let p: Vec<[f32; LANES]> = (0..n)
+                    .map(|i| {
+                        std::array::from_fn(|l| {
+                            let s = 0.001 * 10f32.powf(2.0 * l as f32 / LANES as f32);
+                            let jitter = 1.0 + 0.4 * (((i * 31 + l * 17) % 13) as f32 / 6.0 - 1.0);
+                            (s * st.blur[3 + 3 * l][i] + t.noise[i]) * jitter
+                        })
+                    })
+                    .collect();
+                let fp = FixedPoint {
+                    max_iterations: 1,
+                    tolerance: 1e-4,
+                };
+                let (mut fast, mut plain) = (
+                    vec![[0f32; LANES]; radii.len()],
+                    vec![[0f32; LANES]; radii.len()],
+                );
+                accumulate_subset_one_pass::<false>(&t, &p, &mut fast);
+                accumulate_subset_iterated::<false>(&t, &p, fp, &mut plain);
+                for j in 0..radii.len() {
+                    for l in 0..LANES {
+                        let (a, b) = (fast[j][l], plain[j][l]);
+                        assert!(
+                            (a - b).abs() <= 2e-5 * a.abs().max(b.abs()).max(10.0),
+                            "σ {sigma}, radius {j}, lane {l}: {a} vs {b}"
+                        );
+                    }
+                }
             }
         }
     }

@@ -185,10 +185,7 @@ pub fn compute_feature_banded(
     let tables: Vec<SubsetTables> = spectra
         .subsets
         .iter()
-        .map(|s| SubsetTables {
-            blur: &s.blur,
-            noise: s.noise.iter().map(|b| b * sigma * sigma).collect(),
-        })
+        .map(|s| SubsetTables::new(&s.blur, s.noise.iter().map(|b| b * sigma * sigma).collect()))
         .collect();
     let grads: Vec<Plane> = timings.time("gradients", || {
         plans
@@ -265,8 +262,8 @@ pub fn compute_feature_banded(
 struct RowScratch {
     /// Responses per subset, per filter, per pixel.
     p: Vec<Vec<Vec<f32>>>,
-    acc_re: Vec<f32>,
-    acc_im: Vec<f32>,
+    /// Sums of the vertical passes.
+    acc: [Vec<f32>; 4],
     chunk_p: Vec<[f32; LANES]>,
     curve: Vec<[f32; LANES]>,
     lane_curve: Vec<f32>,
@@ -281,8 +278,7 @@ impl RowScratch {
                 .iter()
                 .map(|p| vec![vec![0f32; w]; p.filters.len()])
                 .collect(),
-            acc_re: vec![0f32; w],
-            acc_im: vec![0f32; w],
+            acc: std::array::from_fn(|_| vec![0f32; w]),
             chunk_p: vec![[0f32; LANES]; max_filters],
             curve: vec![[0f32; LANES]; n_radii],
             lane_curve: vec![0f32; n_radii],
@@ -339,17 +335,36 @@ fn row_feature<const FMA: bool>(
     let w = passes[0].width;
     let k = out.radii.len() / w;
     for (si, plan) in plans.iter().enumerate() {
-        for (fi, (col, tr, ti)) in plan.filters.iter().enumerate() {
-            responses::vertical_power::<FMA>(
-                &passes[si],
-                *col,
-                tr,
-                ti,
-                r,
-                &mut scratch.acc_re,
-                &mut scratch.acc_im,
-                &mut scratch.p[si][fi],
-            );
+        for &(fi, partner) in &plan.passes {
+            let (col, tr, ti) = &plan.filters[fi];
+            match partner {
+                Some(gi) => {
+                    let (lo, hi) = scratch.p[si].split_at_mut(gi);
+                    responses::vertical_power_pair::<FMA>(
+                        &passes[si],
+                        *col,
+                        tr,
+                        ti,
+                        r,
+                        &mut scratch.acc,
+                        &mut lo[fi],
+                        &mut hi[0],
+                    );
+                }
+                None => {
+                    let [acc_re, acc_im, ..] = &mut scratch.acc;
+                    responses::vertical_power::<FMA>(
+                        &passes[si],
+                        *col,
+                        tr,
+                        ti,
+                        r,
+                        acc_re,
+                        acc_im,
+                        &mut scratch.p[si][fi],
+                    )
+                }
+            }
         }
     }
     let mut x0 = 0;

@@ -33,6 +33,10 @@ pub struct SubsetPlan {
     pub col_taps: Vec<(Vec<f32>, Vec<f32>)>,
     /// Per filter: index into `col_taps`, and its row taps (re, im).
     pub filters: Vec<(usize, Vec<f32>, Vec<f32>)>,
+    /// The vertical passes: a filter, and the filter with the conjugate row taps and the same
+    /// column taps when the subset has it (a1 and −a1): one pass computes both
+    /// ([`vertical_power_pair`]).
+    pub passes: Vec<(usize, Option<usize>)>,
 }
 
 impl SubsetPlan {
@@ -41,7 +45,7 @@ impl SubsetPlan {
         a2s.sort();
         a2s.dedup();
         let col_taps = a2s.iter().map(|&a| bank.taps(a)).collect();
-        let filters = subset
+        let filters: Vec<(usize, Vec<f32>, Vec<f32>)> = subset
             .filters
             .iter()
             .map(|f| {
@@ -49,10 +53,28 @@ impl SubsetPlan {
                 (a2s.binary_search(&f.a2).unwrap(), re, im)
             })
             .collect();
+        let mut taken = vec![false; filters.len()];
+        let mut passes = Vec::new();
+        for f in 0..filters.len() {
+            if taken[f] {
+                continue;
+            }
+            taken[f] = true;
+            let (col, tr, ti) = &filters[f];
+            let partner = (f + 1..filters.len()).find(|&g| {
+                let (cg, rg, ig) = &filters[g];
+                !taken[g] && cg == col && rg == tr && ig.iter().zip(ti).all(|(a, b)| *a == -*b)
+            });
+            if let Some(g) = partner {
+                taken[g] = true;
+            }
+            passes.push((f, partner));
+        }
         SubsetPlan {
             gradient: subset.gradient,
             col_taps,
             filters,
+            passes,
         }
     }
 }
@@ -212,6 +234,68 @@ pub fn vertical_power<const FMA: bool>(
     }
 }
 
+/// [`vertical_power`] of a filter with row taps (tr, ti) and of its partner with (tr, −ti), at
+/// the cost of one: with A = Σ tr·re, B = Σ ti·im, C = Σ tr·im, D = Σ ti·re, the first
+/// response is (A − B) + i(C + D), the second (A + B) + i(C − D).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn vertical_power_pair<const FMA: bool>(
+    pass: &BandPass,
+    col: usize,
+    tr: &[f32],
+    ti: &[f32],
+    r: usize,
+    acc: &mut [Vec<f32>; 4],
+    out: &mut [f32],
+    out_partner: &mut [f32],
+) {
+    let w = pass.width;
+    let taps = tr.len();
+    let (pre, pim) = (&pass.re[col], &pass.im[col]);
+    let mut x0 = 0;
+    while x0 + BLOCK <= w {
+        let mut sums = [[0f32; BLOCK]; 4];
+        for t in 0..taps {
+            let row = r + taps - 1 - t;
+            let sre: &[f32; BLOCK] = pre[row * w + x0..][..BLOCK].try_into().expect("a block");
+            let sim: &[f32; BLOCK] = pim[row * w + x0..][..BLOCK].try_into().expect("a block");
+            let (gr, gi) = (tr[t], ti[t]);
+            for k in 0..BLOCK {
+                sums[0][k] = fmadd::<FMA>(gr, sre[k], sums[0][k]);
+                sums[1][k] = fmadd::<FMA>(gi, sim[k], sums[1][k]);
+                sums[2][k] = fmadd::<FMA>(gr, sim[k], sums[2][k]);
+                sums[3][k] = fmadd::<FMA>(gi, sre[k], sums[3][k]);
+            }
+        }
+        for (a, s) in acc.iter_mut().zip(&sums) {
+            a[x0..x0 + BLOCK].copy_from_slice(s);
+        }
+        x0 += BLOCK;
+    }
+    for a in acc.iter_mut() {
+        a[x0..w].fill(0.0);
+    }
+    for t in 0..taps {
+        let row = r + taps - 1 - t;
+        let sre = &pre[row * w..(row + 1) * w];
+        let sim = &pim[row * w..(row + 1) * w];
+        let (gr, gi) = (tr[t], ti[t]);
+        for x in x0..w {
+            acc[0][x] = fmadd::<FMA>(gr, sre[x], acc[0][x]);
+            acc[1][x] = fmadd::<FMA>(gi, sim[x], acc[1][x]);
+            acc[2][x] = fmadd::<FMA>(gr, sim[x], acc[2][x]);
+            acc[3][x] = fmadd::<FMA>(gi, sre[x], acc[3][x]);
+        }
+    }
+    let [a, b, c, d] = acc;
+    for x in 0..w {
+        let (re, im) = (a[x] - b[x], c[x] + d[x]);
+        out[x] = fmadd::<FMA>(re, re, im * im);
+        let (re, im) = (a[x] + b[x], c[x] - d[x]);
+        out_partner[x] = fmadd::<FMA>(re, re, im * im);
+    }
+}
+
 #[inline(always)]
 pub fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
     if FMA {
@@ -240,6 +324,35 @@ mod tests {
             let pass = horizontal_pass(&grad, &plan, half, y0, y1);
             let w = img.width;
             let (mut ar, mut ai, mut out) = (vec![0.0; w], vec![0.0; w], vec![0.0; w]);
+            // The paired pass gives what one pass per filter gives.
+            let mut acc: [Vec<f32>; 4] = std::array::from_fn(|_| vec![0.0; w]);
+            let (mut first, mut second) = (vec![0.0; w], vec![0.0; w]);
+            let mut pairs = 0;
+            for &(f, g) in &plan.passes {
+                let Some(g) = g else { continue };
+                pairs += 1;
+                let (col, tr, ti) = &plan.filters[f];
+                for r in 0..y1 - y0 {
+                    vertical_power_pair::<false>(
+                        &pass,
+                        *col,
+                        tr,
+                        ti,
+                        r,
+                        &mut acc,
+                        &mut first,
+                        &mut second,
+                    );
+                    for (fi, got) in [(f, &first), (g, &second)] {
+                        let (c, tr, ti) = &plan.filters[fi];
+                        vertical_power::<false>(&pass, *c, tr, ti, r, &mut ar, &mut ai, &mut out);
+                        for x in 0..w {
+                            assert!((got[x] - out[x]).abs() <= 1e-5 * out[x].max(1e-3));
+                        }
+                    }
+                }
+            }
+            assert!(pairs > 0);
             for (fi, f) in subset.filters.iter().enumerate() {
                 let (col, tr, ti) = &plan.filters[fi];
                 let (r1, i1) = bank.taps(f.a1);

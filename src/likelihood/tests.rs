@@ -145,10 +145,10 @@ fn curve_of_exact_expected_responses_peaks_at_the_true_radius() {
     for (true_j, s_true) in [(5usize, 0.02f32), (25, 0.5), (48, 3.0)] {
         let mut curve = vec![[0f32; LANES]; radii.len()];
         for st in &sp.subsets {
-            let t = SubsetTables {
-                blur: &st.blur,
-                noise: st.noise.iter().map(|b| b * sigma * sigma).collect(),
-            };
+            let t = SubsetTables::new(
+                &st.blur,
+                st.noise.iter().map(|b| b * sigma * sigma).collect(),
+            );
             let p: Vec<[f32; LANES]> = (0..t.noise.len())
                 .map(|i| [s_true * st.blur[true_j][i] + t.noise[i]; LANES])
                 .collect();
