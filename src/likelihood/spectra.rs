@@ -84,11 +84,33 @@ fn tabulate(bank: &GaborBank, radii: &[f32]) -> Spectra {
         .collect();
     let pf = p as f64;
 
-    // |H_r|² on the p×p grid, one per radius.
-    let disk_power: Vec<Vec<f64>> = radii
-        .iter()
-        .map(|&r| disk_power_2d(r as f64, p, &mut planner))
-        .collect();
+    // Per radius, |H_r|² on the p×p grid summed against the column taps' power: the inner sum
+    // Σ_k2 |H_r|²[k1, k2]·|G_a2|²[k2] depends on a2 only, not on the filter's a1. Radii are
+    // independent (one planner per task; plans are deterministic).
+    let mut a2s: Vec<i32> = bank.filters.iter().map(|f| f.a2).collect();
+    a2s.sort();
+    a2s.dedup();
+    let inner_sums: Vec<HashMap<i32, Vec<f64>>> = {
+        use rayon::prelude::*;
+        radii
+            .par_iter()
+            .map_init(FftPlanner::<f64>::new, |planner, &r| {
+                let hp = disk_power_2d(r as f64, p, planner);
+                a2s.iter()
+                    .map(|&a2| {
+                        let g2 = &power[&a2];
+                        let inner = (0..p)
+                            .map(|k1| {
+                                let row = &hp[k1 * p..(k1 + 1) * p];
+                                row.iter().zip(g2).map(|(h, g)| h * g).sum::<f64>()
+                            })
+                            .collect();
+                        (a2, inner)
+                    })
+                    .collect()
+            })
+            .collect()
+    };
 
     let subsets = bank
         .subsets
@@ -112,19 +134,17 @@ fn tabulate(bank: &GaborBank, radii: &[f32]) -> Spectra {
                     (s1 * s2) as f32
                 })
                 .collect();
-            let blur = disk_power
+            let blur = inner_sums
                 .iter()
-                .map(|hp| {
+                .map(|inner| {
                     subset
                         .filters
                         .iter()
                         .map(|f| {
-                            let (g1, g2) = (&power[&f.a1], &power[&f.a2]);
+                            let (g1, row_sums) = (&power[&f.a1], &inner[&f.a2]);
                             let mut total = 0.0;
                             for k1 in 0..p {
-                                let row = &hp[k1 * p..(k1 + 1) * p];
-                                let inner: f64 = row.iter().zip(g2).map(|(h, g)| h * g).sum();
-                                total += g1[k1] * inner;
+                                total += g1[k1] * row_sums[k1];
                             }
                             (total / (pf * pf)) as f32
                         })

@@ -99,9 +99,67 @@ struct FlatNode {
 }
 
 /// The leaf maps of all `trees` (one per factor type), padding the channels once.
+///
+/// Row by row, every tree in turn: the tests of a row read the rows within the largest offset
+/// of it, in every channel, and those stay in cache across the trees (tree by tree, every tree
+/// streamed all channels again and the walk waited on memory).
 pub fn leaf_maps(trees: &[Tree], channels: &[Plane]) -> Vec<Vec<u32>> {
+    use rayon::prelude::*;
     let padded = PaddedChannels::new(channels, PaddedChannels::pad_for(trees));
-    trees.iter().map(|t| t.leaf_map_padded(&padded)).collect()
+    let flat: Vec<FlatTree> = trees.iter().map(|t| t.flatten(&padded)).collect();
+    let (w, h) = (padded.width, padded.height);
+    let mut out: Vec<Vec<u32>> = trees.iter().map(|_| vec![0u32; w * h]).collect();
+    // Each task writes one row of every map: disjoint ranges of the buffers.
+    struct Rows(Vec<*mut u32>);
+    // SAFETY: the pointers are only used to write disjoint rows (one task per row).
+    unsafe impl Sync for Rows {}
+    let rows = Rows(out.iter_mut().map(|m| m.as_mut_ptr()).collect());
+    let rows = &rows;
+    (0..h).into_par_iter().for_each(|y| {
+        for (f, &ptr) in flat.iter().zip(&rows.0) {
+            // SAFETY: row y of a w·h buffer, written by this task only.
+            let row = unsafe { std::slice::from_raw_parts_mut(ptr.add(y * w), w) };
+            f.walk_row(&padded, y, row);
+        }
+    });
+    out
+}
+
+/// A tree flattened for [`FlatTree::walk_row`], checked against the padded channels it reads.
+struct FlatTree {
+    nodes: Vec<FlatNode>,
+    /// Leaf index of each node (of the leaves).
+    leaf_of: Vec<u32>,
+    depth: usize,
+}
+
+impl FlatTree {
+    /// Leaf indices of row y into `row`, `depth` level-synchronous passes with no branch on the
+    /// data (a leaf steps to itself), so the CPU overlaps the loads of the row's independent
+    /// traversals.
+    fn walk_row(&self, padded: &PaddedChannels, y: usize, row: &mut [u32]) {
+        let base = ((y + padded.pad) * padded.stride + padded.pad) as isize;
+        let (nodes, values) = (self.nodes.as_ptr(), padded.data.as_ptr());
+        row.fill(0);
+        for _ in 0..self.depth {
+            for (x, c) in row.iter_mut().enumerate() {
+                // SAFETY: every node index is the root (0) or a child index, all checked in
+                // `flatten` to be in range. The pixel's padded index plus a node's offset stays
+                // inside the node's channel plane: the offsets are at most `pad` in each
+                // direction and the plane lies inside `data` (both checked in `flatten`).
+                unsafe {
+                    let n = &*nodes.add(*c as usize);
+                    let p = base + x as isize;
+                    let a = *values.offset(p + n.off1);
+                    let b = f32::from_bits((*values.offset(p + n.off2)).to_bits() & n.diff_mask);
+                    *c = n.children[((a - b) < n.threshold) as usize];
+                }
+            }
+        }
+        for c in row.iter_mut() {
+            *c = self.leaf_of[*c as usize];
+        }
+    }
 }
 
 /// One factor type's tree and its leaf parameters (leaves × param_dim, row-major).
@@ -173,13 +231,23 @@ impl Tree {
         self.leaf_map_padded(&PaddedChannels::new(channels, self.max_offset()))
     }
 
-    /// Leaf index of every pixel, from channels padded by at least [`Tree::max_offset`].
-    /// Hot at inference (13 trees × stages × pixels): the nodes are flattened with offsets
-    /// linearised for the padded width, and each row takes `depth` level-synchronous passes
-    /// with no branch on the data (a leaf steps to itself), so the CPU overlaps the loads of
-    /// the row's independent traversals; rows run in parallel.
+    /// Leaf index of every pixel, from channels padded by at least [`Tree::max_offset`]; rows
+    /// run in parallel. Hot at inference (13 trees × stages × pixels): see [`leaf_maps`].
     pub fn leaf_map_padded(&self, padded: &PaddedChannels) -> Vec<u32> {
         use rayon::prelude::*;
+        let flat = self.flatten(padded);
+        let (w, h) = (padded.width, padded.height);
+        let mut out = vec![0u32; w * h];
+        out.par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(y, row)| flat.walk_row(padded, y, row));
+        debug_assert_eq!(h * w, out.len());
+        out
+    }
+
+    /// The nodes flattened with offsets linearised for the padded channels, checked so that
+    /// [`FlatTree::walk_row`] reads inside them.
+    fn flatten(&self, padded: &PaddedChannels) -> FlatTree {
         assert!(
             padded.pad >= self.max_offset(),
             "channels padded too little"
@@ -189,7 +257,7 @@ impl Tree {
         let linear =
             |ch: u16, o: (i8, i8)| ch as isize * plane + o.1 as isize * stride + o.0 as isize;
         let mut leaf_of = vec![0u32; self.nodes.len()];
-        let flat: Vec<FlatNode> = self
+        let nodes: Vec<FlatNode> = self
             .nodes
             .iter()
             .enumerate()
@@ -210,7 +278,6 @@ impl Tree {
                 },
             })
             .collect();
-        let depth = self.depth();
         assert!(
             self.nodes.iter().all(|n| match n {
                 Node::Leaf(_) => true,
@@ -219,29 +286,18 @@ impl Tree {
             }),
             "a split test reads a channel the inputs do not have"
         );
-        let data = &padded.data[..];
-        let (w, h, pad) = (padded.width, padded.height, padded.pad);
-        let mut out = vec![0u32; w * h];
-        out.par_chunks_mut(w.max(1))
-            .enumerate()
-            .for_each(|(y, row)| {
-                let base = ((y + pad) * padded.stride + pad) as isize;
-                for _ in 0..depth {
-                    for (x, c) in row.iter_mut().enumerate() {
-                        let n = &flat[*c as usize];
-                        let p = base + x as isize;
-                        let a = data[(p + n.off1) as usize];
-                        let b = f32::from_bits(data[(p + n.off2) as usize].to_bits() & n.diff_mask);
-                        let v = a - b;
-                        *c = n.children[(v < n.threshold) as usize];
-                    }
-                }
-                for c in row.iter_mut() {
-                    *c = leaf_of[*c as usize];
-                }
-            });
-        debug_assert_eq!(h * w, out.len());
-        out
+        assert!(
+            !nodes.is_empty()
+                && nodes
+                    .iter()
+                    .all(|n| n.children.iter().all(|&c| (c as usize) < nodes.len())),
+            "a split points past the tree's nodes"
+        );
+        FlatTree {
+            nodes,
+            leaf_of,
+            depth: self.depth(),
+        }
     }
 
     /// Split leaf `leaf` by `test`: the left child keeps the index, the right child gets a new
@@ -333,5 +389,11 @@ mod tests {
         }
         // Padding more than needed changes nothing.
         assert_eq!(t.leaf_map_padded(&PaddedChannels::new(&chans, 30)), map);
+        // All trees row by row give each tree's own map.
+        let shallow = Tree::new(vec![0.0]);
+        assert_eq!(
+            leaf_maps(&[t.clone(), shallow.clone(), t.clone()], &chans),
+            vec![map.clone(), shallow.leaf_map(&chans), map]
+        );
     }
 }
