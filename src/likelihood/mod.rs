@@ -189,7 +189,7 @@ pub fn compute_feature_banded(
         .collect();
     let grads: Vec<Plane> = timings.time("gradients", || {
         plans
-            .iter()
+            .par_iter()
             .map(|p| responses::gradient(image, p.gradient))
             .collect()
     });
@@ -206,11 +206,36 @@ pub fn compute_feature_banded(
     while y0 < h {
         let y1 = (y0 + band_rows).min(h);
         let passes: Vec<BandPass> = timings.time("filter responses", || {
-            plans
+            // One task per (subset, column frequency): a dozen, not two.
+            let jobs: Vec<(usize, usize)> = plans
+                .iter()
+                .enumerate()
+                .flat_map(|(si, p)| (0..p.col_taps.len()).map(move |j| (si, j)))
+                .collect();
+            let mut columns = jobs
                 .par_iter()
-                .zip(&grads)
-                .map(|(plan, g)| {
-                    responses::horizontal_pass_dispatch(g, plan, bank.half, y0, y1, use_fma)
+                .map(|&(si, j)| {
+                    responses::horizontal_column_dispatch(
+                        &grads[si],
+                        &plans[si].col_taps[j],
+                        bank.half,
+                        y0,
+                        y1,
+                        use_fma,
+                    )
+                })
+                .collect::<Vec<_>>()
+                .into_iter();
+            plans
+                .iter()
+                .map(|p| {
+                    let (re, im) = columns.by_ref().take(p.col_taps.len()).unzip();
+                    BandPass {
+                        width: w,
+                        rows: y1 - y0 + 2 * bank.half,
+                        re,
+                        im,
+                    }
                 })
                 .collect()
         });

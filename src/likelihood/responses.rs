@@ -88,39 +88,40 @@ pub struct BandPass {
     pub im: Vec<Vec<f32>>,
 }
 
-/// [`horizontal_pass`], compiled for AVX2 + FMA when `fma` (detected by the caller).
-pub fn horizontal_pass_dispatch(
+/// [`horizontal_column`], compiled for AVX2 + FMA when `fma` (detected by the caller).
+pub fn horizontal_column_dispatch(
     grad: &Plane,
-    plan: &SubsetPlan,
+    taps: &(Vec<f32>, Vec<f32>),
     half: usize,
     y0: usize,
     y1: usize,
     fma: bool,
-) -> BandPass {
+) -> (Vec<f32>, Vec<f32>) {
     #[cfg(target_arch = "x86_64")]
     if fma {
         #[target_feature(enable = "avx2,fma")]
         unsafe fn fast(
             grad: &Plane,
-            plan: &SubsetPlan,
+            taps: &(Vec<f32>, Vec<f32>),
             half: usize,
             y0: usize,
             y1: usize,
-        ) -> BandPass {
-            horizontal_pass(grad, plan, half, y0, y1)
+        ) -> (Vec<f32>, Vec<f32>) {
+            horizontal_column(grad, taps, half, y0, y1)
         }
         // SAFETY: the caller detected AVX2 and FMA.
-        return unsafe { fast(grad, plan, half, y0, y1) };
+        return unsafe { fast(grad, taps, half, y0, y1) };
     }
     let _ = fma;
-    horizontal_pass(grad, plan, half, y0, y1)
+    horizontal_column(grad, taps, half, y0, y1)
 }
 
 /// Columns per register block of the filter passes.
 const BLOCK: usize = 16;
 
-/// Horizontal pass of `grad` for output rows `[y0, y1)` with the column taps of `plan`.
-#[inline(always)]
+/// Horizontal pass of `grad` for output rows `[y0, y1)` with the column taps of `plan`, one
+/// distinct a2 after another (each is [`horizontal_column`]; they are independent, and the
+/// likelihood runs them in parallel).
 pub fn horizontal_pass(
     grad: &Plane,
     plan: &SubsetPlan,
@@ -128,11 +129,35 @@ pub fn horizontal_pass(
     y0: usize,
     y1: usize,
 ) -> BandPass {
+    let (re, im) = plan
+        .col_taps
+        .iter()
+        .map(|taps| horizontal_column(grad, taps, half, y0, y1))
+        .unzip();
+    BandPass {
+        width: grad.width,
+        rows: y1 - y0 + 2 * half,
+        re,
+        im,
+    }
+}
+
+/// The complex horizontal pass of `grad` with one column frequency's taps (re, im), for output
+/// rows `[y0, y1)` and `half` rows either side (mirrored at the image borders).
+#[inline(always)]
+pub fn horizontal_column(
+    grad: &Plane,
+    taps: &(Vec<f32>, Vec<f32>),
+    half: usize,
+    y0: usize,
+    y1: usize,
+) -> (Vec<f32>, Vec<f32>) {
     let w = grad.width;
     let rows = y1 - y0 + 2 * half;
-    let taps = 2 * half + 1;
-    let mut re = vec![vec![0f32; rows * w]; plan.col_taps.len()];
-    let mut im = vec![vec![0f32; rows * w]; plan.col_taps.len()];
+    let n_taps = 2 * half + 1;
+    let (tr, ti) = taps;
+    let mut re = vec![0f32; rows * w];
+    let mut im = vec![0f32; rows * w];
     let mut padded = vec![0f32; w + 2 * half];
     for r in 0..rows {
         let src_row = mirror_index(y0 as isize - half as isize + r as isize, grad.height);
@@ -140,46 +165,39 @@ pub fn horizontal_pass(
         for (c, v) in padded.iter_mut().enumerate() {
             *v = src[mirror_index(c as isize - half as isize, w)];
         }
-        for (j, (tr, ti)) in plan.col_taps.iter().enumerate() {
-            let out_re = &mut re[j][r * w..(r + 1) * w];
-            let out_im = &mut im[j][r * w..(r + 1) * w];
-            // out[c] = Σ_t g[t]·padded[c + 2h − t], tap by tap in order. Blocks of columns
-            // keep their sums in registers across all taps (a tap costs one load per column,
-            // not three loads and two stores); the rest of the row takes the plain loop.
-            let mut c0 = 0;
-            while c0 + BLOCK <= w {
-                let (mut sre, mut sim) = ([0f32; BLOCK], [0f32; BLOCK]);
-                for t in 0..taps {
-                    let (gr, gi) = (tr[t], ti[t]);
-                    let src: &[f32; BLOCK] = padded[2 * half - t + c0..][..BLOCK]
-                        .try_into()
-                        .expect("a block");
-                    for k in 0..BLOCK {
-                        sre[k] += gr * src[k];
-                        sim[k] += gi * src[k];
-                    }
-                }
-                out_re[c0..c0 + BLOCK].copy_from_slice(&sre);
-                out_im[c0..c0 + BLOCK].copy_from_slice(&sim);
-                c0 += BLOCK;
-            }
-            let (out_re, out_im) = (&mut out_re[c0..], &mut out_im[c0..]);
-            for t in 0..taps {
+        let out_re = &mut re[r * w..(r + 1) * w];
+        let out_im = &mut im[r * w..(r + 1) * w];
+        // out[c] = Σ_t g[t]·padded[c + 2h − t], tap by tap in order. Blocks of columns
+        // keep their sums in registers across all taps (a tap costs one load per column,
+        // not three loads and two stores); the rest of the row takes the plain loop.
+        let mut c0 = 0;
+        while c0 + BLOCK <= w {
+            let (mut sre, mut sim) = ([0f32; BLOCK], [0f32; BLOCK]);
+            for t in 0..n_taps {
                 let (gr, gi) = (tr[t], ti[t]);
-                let src = &padded[2 * half - t + c0..2 * half - t + w];
-                for ((o_re, o_im), &s) in out_re.iter_mut().zip(out_im.iter_mut()).zip(src) {
-                    *o_re += gr * s;
-                    *o_im += gi * s;
+                let src: &[f32; BLOCK] = padded[2 * half - t + c0..][..BLOCK]
+                    .try_into()
+                    .expect("a block");
+                for k in 0..BLOCK {
+                    sre[k] += gr * src[k];
+                    sim[k] += gi * src[k];
                 }
+            }
+            out_re[c0..c0 + BLOCK].copy_from_slice(&sre);
+            out_im[c0..c0 + BLOCK].copy_from_slice(&sim);
+            c0 += BLOCK;
+        }
+        let (out_re, out_im) = (&mut out_re[c0..], &mut out_im[c0..]);
+        for t in 0..n_taps {
+            let (gr, gi) = (tr[t], ti[t]);
+            let src = &padded[2 * half - t + c0..2 * half - t + w];
+            for ((o_re, o_im), &s) in out_re.iter_mut().zip(out_im.iter_mut()).zip(src) {
+                *o_re += gr * s;
+                *o_im += gi * s;
             }
         }
     }
-    BandPass {
-        width: w,
-        rows,
-        re,
-        im,
-    }
+    (re, im)
 }
 
 /// Vertical pass of one filter at band-local output row `r` (image row y0 + r): writes

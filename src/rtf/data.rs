@@ -31,27 +31,29 @@ impl BaseInputs {
 
     /// Compute the inputs of `image` with the model's own feature and basis settings.
     pub fn compute(image: &Plane, cfg: &RtfConfig, timings: &mut Timings) -> Result<BaseInputs> {
-        // The edge maps do not depend on the feature: both branches run side by side.
-        let mut edge_timings = Timings::default();
-        let (feature, edge) = rayon::join(
+        // The edge maps and the local statistics do not depend on the feature: the branches
+        // run side by side.
+        let mut side_timings = Timings::default();
+        let (feature, (edge, stats)) = rayon::join(
             || crate::likelihood::compute_feature(image, &cfg.likelihood, timings),
             || {
-                if cfg.basis.uses_edges() {
-                    edge_timings.time("edge", || crate::edge::all_bases(image, &cfg.edge).to_vec())
+                let edge = if cfg.basis.uses_edges() {
+                    side_timings.time("edge", || crate::edge::all_bases(image, &cfg.edge).to_vec())
                 } else {
                     Vec::new()
-                }
+                };
+                let stats = if cfg.channels.local_stats {
+                    side_timings.time("rtf-stats", || {
+                        local_stats(image, cfg.channels.stats_window)
+                    })
+                } else {
+                    Vec::new()
+                };
+                (edge, stats)
             },
         );
-        timings.merge(&edge_timings);
+        timings.merge(&side_timings);
         let feature = feature?;
-        let stats = if cfg.channels.local_stats {
-            timings.time("rtf-stats", || {
-                local_stats(image, cfg.channels.stats_window)
-            })
-        } else {
-            Vec::new()
-        };
         Ok(BaseInputs {
             radii: feature.radii,
             rel_loglik: feature.rel_loglik,

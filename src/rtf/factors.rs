@@ -197,90 +197,105 @@ pub fn assemble(layout: &FactorLayout, inputs: &FactorInputs, params: &[Vec<f32>
     }
 }
 
-/// [`assemble`] with `M` basis maps. Row by row, with every contribution added to an element
-/// in the same order as a plain loop over anchors p would (so the result is bit-for-bit the
-/// same): all offsets point backwards in memory, so p's own part comes before the part it
-/// receives as the partner q of a later anchor.
+/// [`assemble`] with `M` basis maps, rows in parallel. Every element gathers its terms in the
+/// order a plain loop over anchors p, type by type, would add them (its unary factor, then per
+/// pairwise type its part as the anchor p, then its part as the partner q of the anchor
+/// before it), so the result is bit-for-bit that loop's and does not depend on the threads.
 fn assemble_with<const M: usize>(
     layout: &FactorLayout,
     inputs: &FactorInputs,
     params: &[Vec<f32>],
     maps: &[&[f32]],
 ) -> System {
+    use rayon::prelude::*;
     let (w, h) = (inputs.width, inputs.height);
     let n = w * h;
     let maps: &[&[f32]; M] = maps.try_into().expect("M basis maps");
     assert_eq!(layout.basis_maps, M);
+    let types = layout.types();
     let mut diag = vec![0.0f32; n];
     let mut rhs = vec![0.0f32; n];
-    // unary
-    {
-        // Basis and parameter counts as constants: no bounds checks on leaf entries.
-        let bd = 1 + M;
-        let pd = bd + 1;
-        let pr = &params[0];
-        for (p, (&leaf_index, (d, r))) in inputs.leaves[0]
-            .iter()
-            .zip(diag.iter_mut().zip(rhs.iter_mut()))
-            .enumerate()
-        {
-            let leaf = &pr[leaf_index as usize * pd..][..pd];
-            *d += leaf[bd];
-            let mut s = leaf[0];
-            for j in 0..M {
-                s += leaf[1 + j] * maps[j][p];
-            }
-            *r += s;
-        }
-    }
-    let mut coupling = Vec::with_capacity(layout.types() - 1);
-    let (mut diag_q, mut rhs_q) = (vec![0.0f32; w], vec![0.0f32; w]);
-    for t in 1..layout.types() {
-        let (dx, dy) = layout.offsets[t];
-        debug_assert!(dy < 0 || (dy == 0 && dx < 0), "offsets point backwards");
-        let bd = 1 + 2 * M;
-        let pd = 2 * bd + 3;
-        let pr = &params[t];
-        let lv = &inputs.leaves[t];
-        let mut c = vec![0.0f32; n];
-        let (x0, x1, y0, y1) = anchor_range(dx, dy, w, h);
-        let shift = dy as isize * w as isize + dx as isize;
-        let len = x1 - x0;
-        for y in y0..y1 {
-            let p0 = y * w + x0;
-            let q0 = (p0 as isize + shift) as usize;
-            let (dq, rq) = (&mut diag_q[..len], &mut rhs_q[..len]);
-            let rows = lv[p0..p0 + len]
-                .iter()
-                .zip(&mut c[p0..p0 + len])
-                .zip(diag[p0..p0 + len].iter_mut().zip(&mut rhs[p0..p0 + len]))
-                .zip(dq.iter_mut().zip(rq.iter_mut()));
-            for (i, (((&leaf_index, cp), (dp, rp)), (dqi, rqi))) in rows.enumerate() {
-                let (p, q) = (p0 + i, q0 + i);
-                let leaf = &pr[leaf_index as usize * pd..][..pd];
-                *dp += leaf[2 * bd];
-                *cp = leaf[2 * bd + 1];
-                *dqi = leaf[2 * bd + 2];
-                let (mut sp, mut sq) = (leaf[0], leaf[bd]);
-                for j in 0..M {
-                    let (mp, mq) = (maps[j][p], maps[j][q]);
-                    sp += leaf[1 + j] * mp + leaf[1 + M + j] * mq;
-                    sq += leaf[bd + 1 + j] * mp + leaf[bd + 1 + M + j] * mq;
+    let mut coupling: Vec<Vec<f32>> = (1..types).map(|_| vec![0.0f32; n]).collect();
+    // Each task writes one row of every coupling plane: disjoint ranges of the buffers.
+    struct Rows(Vec<*mut f32>);
+    // SAFETY: the pointers are only used to write disjoint rows (one task per row).
+    unsafe impl Sync for Rows {}
+    let planes = Rows(coupling.iter_mut().map(|c| c.as_mut_ptr()).collect());
+    let planes = &planes;
+    diag.par_chunks_mut(w.max(1))
+        .zip(rhs.par_chunks_mut(w.max(1)))
+        .enumerate()
+        .for_each(|(y, (d, r))| {
+            // unary; basis and parameter counts as constants: no bounds checks on leaf entries.
+            {
+                let (bd, pd) = (1 + M, 2 + M);
+                let pr = &params[0];
+                let row = y * w;
+                for (x, (&leaf_index, (d, r))) in inputs.leaves[0][row..row + w]
+                    .iter()
+                    .zip(d.iter_mut().zip(r.iter_mut()))
+                    .enumerate()
+                {
+                    let p = row + x;
+                    let leaf = &pr[leaf_index as usize * pd..][..pd];
+                    *d += leaf[bd];
+                    let mut s = leaf[0];
+                    for j in 0..M {
+                        s += leaf[1 + j] * maps[j][p];
+                    }
+                    *r += s;
                 }
-                *rp += sp;
-                *rqi = sq;
             }
-            // q = p + offset lies before p: for dy = 0 in this very row, at an anchor this
-            // loop has passed already — so adding the partners' parts now keeps the order.
-            for (d, &v) in diag[q0..q0 + len].iter_mut().zip(dq.iter()) {
-                *d += v;
+            let bd = 1 + 2 * M;
+            let pd = 2 * bd + 3;
+            for t in 1..types {
+                let (dx, dy) = layout.offsets[t];
+                debug_assert!(dy < 0 || (dy == 0 && dx < 0), "offsets point backwards");
+                let pr = &params[t];
+                let lv = &inputs.leaves[t];
+                let shift = dy as isize * w as isize + dx as isize;
+                let (x0, x1, y0, y1) = anchor_range(dx, dy, w, h);
+                // This row's elements as the anchor p of the factor (p, p + offset).
+                if (y0..y1).contains(&y) {
+                    // SAFETY: row y of plane t − 1 (w·h long), written by this task only.
+                    let c =
+                        unsafe { std::slice::from_raw_parts_mut(planes.0[t - 1].add(y * w), w) };
+                    for x in x0..x1 {
+                        let p = y * w + x;
+                        let q = (p as isize + shift) as usize;
+                        let leaf = &pr[lv[p] as usize * pd..][..pd];
+                        d[x] += leaf[2 * bd];
+                        c[x] = leaf[2 * bd + 1];
+                        let mut sp = leaf[0];
+                        for j in 0..M {
+                            let (mp, mq) = (maps[j][p], maps[j][q]);
+                            sp += leaf[1 + j] * mp + leaf[1 + M + j] * mq;
+                        }
+                        r[x] += sp;
+                    }
+                }
+                // ... and as the partner q of the anchor p = q − offset.
+                let ya = y as isize - dy as isize;
+                if ya >= y0 as isize && ya < y1 as isize {
+                    let (qx0, qx1) = (
+                        (x0 as isize + dx as isize) as usize,
+                        (x1 as isize + dx as isize) as usize,
+                    );
+                    for x in qx0..qx1 {
+                        let q = y * w + x;
+                        let p = (q as isize - shift) as usize;
+                        let leaf = &pr[lv[p] as usize * pd..][..pd];
+                        d[x] += leaf[2 * bd + 2];
+                        let mut sq = leaf[bd];
+                        for j in 0..M {
+                            let (mp, mq) = (maps[j][p], maps[j][q]);
+                            sq += leaf[bd + 1 + j] * mp + leaf[bd + 1 + M + j] * mq;
+                        }
+                        r[x] += sq;
+                    }
+                }
             }
-            for (r, &v) in rhs[q0..q0 + len].iter_mut().zip(rq.iter()) {
-                *r += v;
-            }
-        }
-        coupling.push(c);
-    }
+        });
     System {
         width: w,
         height: h,
