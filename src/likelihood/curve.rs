@@ -303,19 +303,28 @@ pub fn k_maxima(curve: &[f32], radii: &[f32], k: usize, out: &mut Vec<(f32, f32)
         if !is_max {
             continue;
         }
-        if i == 0 || i == n - 1 {
-            out.push((radii[i], c));
-            continue;
-        }
-        let (l, r) = (curve[i - 1], curve[i + 1]);
-        let denom = l - 2.0 * c + r;
-        let (delta, value) = if denom < 0.0 {
-            let d = (0.5 * (l - r) / denom).clamp(-0.5, 0.5);
-            (d, c - 0.25 * (l - r) * d)
+        let candidate = if i == 0 || i == n - 1 {
+            (radii[i], c)
         } else {
-            (0.0, c)
+            let (l, r) = (curve[i - 1], curve[i + 1]);
+            let denom = l - 2.0 * c + r;
+            let (delta, value) = if denom < 0.0 {
+                let d = (0.5 * (l - r) / denom).clamp(-0.5, 0.5);
+                (d, c - 0.25 * (l - r) * d)
+            } else {
+                (0.0, c)
+            };
+            ((radii[i] + delta * step).clamp(lo, hi), value)
         };
-        out.push(((radii[i] + delta * step).clamp(lo, hi), value));
+        // Keep the K best so far, in the final order: what sorting all maxima and keeping
+        // the first K gives, without the sort.
+        let better =
+            |a: &(f32, f32), b: &(f32, f32)| b.1.total_cmp(&a.1).then(a.0.total_cmp(&b.0)).is_lt();
+        if out.len() < k || better(&candidate, out.last().unwrap()) {
+            let at = out.partition_point(|e| !better(&candidate, e));
+            out.insert(at, candidate);
+            out.truncate(k);
+        }
     }
     if out.is_empty() {
         // Flat or NaN-free plateau curve: take the first highest sample.
@@ -327,8 +336,6 @@ pub fn k_maxima(curve: &[f32], radii: &[f32], k: usize, out: &mut Vec<(f32, f32)
         }
         out.push((radii[best], curve[best]));
     }
-    out.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.total_cmp(&b.0)));
-    out.truncate(k);
     let last = *out.last().unwrap();
     while out.len() < k {
         out.push(last);
@@ -371,6 +378,31 @@ mod tests {
         assert!(out[0].1 > out[1].1);
         assert_eq!(out[2], out[1]);
         assert_eq!(out[3], out[1]);
+    }
+
+    #[test]
+    fn keeping_the_best_k_equals_sorting_all_maxima() {
+        // Wiggly curves with many maxima and ties: the running top-K against a full sort.
+        let radii: Vec<f32> = (0..56).map(|i| 0.5 + 0.1 * i as f32).collect();
+        let mut out = Vec::new();
+        for seed in 0..200u32 {
+            let curve: Vec<f32> = (0..56u32)
+                .map(|i| ((i * 7919 + seed * 104_729) % 23) as f32 * 0.5)
+                .collect();
+            for k in [1, 2, 5, 9] {
+                k_maxima(&curve, &radii, k, &mut out);
+                let mut all = Vec::new();
+                k_maxima(&curve, &radii, 64, &mut all);
+                let mut want: Vec<(f32, f32)> = all.clone();
+                want.dedup();
+                want.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.total_cmp(&b.0)));
+                want.truncate(k);
+                while want.len() < k {
+                    want.push(*want.last().unwrap());
+                }
+                assert_eq!(out, want, "seed {seed}, k {k}");
+            }
+        }
     }
 
     #[test]
