@@ -1,13 +1,8 @@
-//! Edge-based estimators at 360×360 (the paper's realistic image size), on a fixed
-//! procedural image: random grey disks (a dead-leaves-like scene) blurred by σ = 1.2.
+//! Edge-based estimators at 360×360 (the paper's realistic image size): `all_bases` on the
+//! 360×360 crop of the bundled photograph is what `dme estimate --timings` reports as `edge`;
+//! the single estimators run on a fixed procedural image (random grey disks, a
+//! dead-leaves-like scene, blurred by σ = 1.2).
 //! Run briefly: `cargo bench --bench edge -- --warm-up-time 1 --measurement-time 5`.
-//! Measured on the 2-core dev machine while it ran another job (criterion point estimates,
-//! two interleaved runs each): zhuo_sim 1.47/1.35 s → 0.74/0.74 s, variance_ratio
-//! 1.57/1.52 → 0.84/0.96, structure_guided 1.79/1.56 → 0.90/1.03, all_bases 3.98/4.27 →
-//! 2.48/2.37 (CSR/f64 multigrid → padded block stencils with an f32 preconditioner). Session
-//! 3 (2×2 coarse aggregates, AVX2 dispatch, row-wise kernels, shared Galerkin levels; a
-//! medium-load phase of the shared machine): zhuo_sim 0.30 s, variance_ratio 0.30 s,
-//! structure_guided 0.28 s, all_bases 0.50 s.
 
 // The binary's allocator (src/main.rs), so the figures are what `dme` runs.
 #[global_allocator]
@@ -40,11 +35,21 @@ fn scene(size: usize) -> Plane {
     filters::separable(&img, &g, &g)
 }
 
+fn crop_360() -> Plane {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/coffee.png");
+    let img = dme::imageio::load_luminance(&path).unwrap();
+    img.crop(120, 20, 360, 360)
+}
+
 fn bench_edge(c: &mut Criterion) {
     let img = scene(360);
+    let photo = crop_360();
     let cfg = EdgeConfig::default();
     let mut group = c.benchmark_group("edge_360");
     group.sample_size(10);
+    group.bench_function("all_bases (photograph, the `edge` stage)", |b| {
+        b.iter(|| edge::all_bases(&photo, &cfg))
+    });
     group.bench_function("zhuo_sim", |b| b.iter(|| edge::zhuo_sim(&img, &cfg)));
     group.bench_function("variance_ratio", |b| {
         b.iter(|| edge::variance_ratio(&img, &cfg))

@@ -1,4 +1,6 @@
-//! Likelihood stage on a 360×360 crop of the bundled photograph (the paper's realistic size).
+//! Likelihood stage on a 360×360 crop of the bundled photograph (the paper's realistic size):
+//! `feature_k5` is what `dme estimate --timings` reports as `noise estimate` through
+//! `likelihood curves` for the RTF methods, `ml_2oris_k1` the same for `--method ml`.
 
 // The binary's allocator (src/main.rs), so the figures are what `dme` runs.
 #[global_allocator]

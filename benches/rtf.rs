@@ -1,5 +1,7 @@
-//! RTF inference on a 360×360 image (issue 3: ≤ 0.2 s), with a model of the shipped shape:
-//! 3 stages, 5×5 connectivity, full-depth (10) trees, feature basis.
+//! RTF inference on a 360×360 image: the shipped models on the inputs of the 360×360 crop of
+//! the bundled photograph (what `dme estimate --timings` reports as `rtf`), and a model of the
+//! `default` preset's shape (3 stages, 5×5 connectivity, full-depth (10) trees, feature
+//! basis) on random inputs.
 
 // The binary's allocator (src/main.rs), so the figures are what `dme` runs.
 #[global_allocator]
@@ -103,10 +105,18 @@ fn bench(c: &mut Criterion) {
     g.bench_function("inference 360x360 (3 stages, depth 10)", |b| {
         b.iter(|| model.predict_base(&base))
     });
-    if let Some(shipped) = Model::embedded(false) {
-        g.bench_function("inference 360x360 (shipped RTF_K model)", |b| {
-            b.iter(|| shipped.predict_base(&base))
-        });
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/coffee.png");
+    let photo = dme::imageio::load_luminance(&path)
+        .unwrap()
+        .crop(120, 20, 360, 360);
+    for (name, with_basis) in [("rtf", false), ("full", true)] {
+        if let Some(shipped) = Model::embedded(with_basis) {
+            let inputs =
+                BaseInputs::compute(&photo, &shipped.config, &mut dme::Timings::default()).unwrap();
+            g.bench_function(format!("photograph 360x360 (shipped {name} model)"), |b| {
+                b.iter(|| shipped.predict_base(&inputs))
+            });
+        }
     }
     g.finish();
 }
