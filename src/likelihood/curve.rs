@@ -11,7 +11,7 @@ const S_FLOOR: f32 = 1e-12;
 const LN_2PI: f32 = 1.837_877;
 
 /// Spectra of one orientation subset for one image: `blur[j][i]`, `noise[i]` (σ_z² included),
-/// and the same in units of the noise, which the one-pass kernel works in.
+/// and the same in units of the noise, which the one-update kernel works in.
 pub struct SubsetTables<'a> {
     pub blur: &'a [Vec<f32>],
     pub noise: Vec<f32>,
@@ -59,9 +59,9 @@ pub struct FixedPoint {
 }
 
 impl FixedPoint {
-    /// One update of s per radius takes [`accumulate_subset_one_pass`], more the iterated
+    /// One update of s per radius takes [`accumulate_subset_one_update`], more the iterated
     /// kernel with its tolerance and safeguard.
-    pub fn one_pass(&self) -> bool {
+    pub fn one_update(&self) -> bool {
         self.max_iterations <= 1
     }
 }
@@ -95,8 +95,8 @@ pub fn accumulate_subset<const FMA: bool>(
     fp: FixedPoint,
     curve: &mut [[f32; LANES]],
 ) {
-    if fp.one_pass() {
-        accumulate_subset_one_pass::<FMA>(tables, p, curve)
+    if fp.one_update() {
+        accumulate_subset_one_update::<FMA>(tables, p, curve)
     } else {
         accumulate_subset_iterated::<FMA>(tables, p, fp, curve)
     }
@@ -120,7 +120,7 @@ fn split_exponent(x: f32) -> (f32, i32) {
 /// variances (all ≥ 1) with their exponents carried as integers: one log per subset and
 /// radius instead of one per four filters.
 #[inline(always)]
-pub fn accumulate_subset_one_pass<const FMA: bool>(
+pub fn accumulate_subset_one_update<const FMA: bool>(
     tables: &SubsetTables,
     p: &[[f32; LANES]],
     curve: &mut [[f32; LANES]],
@@ -428,21 +428,21 @@ pub unsafe fn accumulate_subset_avx2(
     fp: FixedPoint,
     curve: &mut [[f32; LANES]],
 ) {
-    if fp.one_pass() {
-        accumulate_subset_one_pass_avx2(tables, p, curve)
+    if fp.one_update() {
+        accumulate_subset_one_update_avx2(tables, p, curve)
     } else {
         accumulate_subset_iterated_avx2(tables, p, fp, curve)
     }
 }
 
-/// AVX2 + FMA version of [`accumulate_subset_one_pass`]: the same arithmetic, with the
+/// AVX2 + FMA version of [`accumulate_subset_one_update`]: the same arithmetic, with the
 /// reciprocals taken by `rcp` + one Newton step (≈ 1e-7 relative) instead of divisions.
 ///
 /// # Safety
 /// The CPU must support AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-pub unsafe fn accumulate_subset_one_pass_avx2(
+pub unsafe fn accumulate_subset_one_update_avx2(
     tables: &SubsetTables,
     p: &[[f32; LANES]],
     curve: &mut [[f32; LANES]],
@@ -703,7 +703,7 @@ mod avx2_tests {
                 })
             })
             .collect();
-        // Both kernels: the one-pass (one update) and the iterated one.
+        // Both kernels: the one-update kernel and the iterated one.
         for max_iterations in [1, 10] {
             let fp = FixedPoint {
                 max_iterations,
@@ -727,7 +727,7 @@ mod avx2_tests {
     }
 
     #[test]
-    fn the_one_pass_kernel_follows_the_iterated_one() {
+    fn the_one_update_kernel_follows_the_iterated_one() {
         // Realistic spectra, responses drawn from the model at several radii: the rearranged
         // kernel computes what the iterated one does with one update, up to rounding.
         use crate::likelihood::{gabor::GaborBank, spectra, Diagonals, Orientations};
@@ -760,7 +760,7 @@ mod avx2_tests {
                     vec![[0f32; LANES]; radii.len()],
                     vec![[0f32; LANES]; radii.len()],
                 );
-                accumulate_subset_one_pass::<false>(&t, &p, &mut fast);
+                accumulate_subset_one_update::<false>(&t, &p, &mut fast);
                 accumulate_subset_iterated::<false>(&t, &p, fp, &mut plain);
                 for j in 0..radii.len() {
                     for l in 0..LANES {
