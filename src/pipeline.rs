@@ -99,6 +99,9 @@ impl FromStr for Method {
 pub struct EstimateOptions {
     pub likelihood: LikelihoodConfig,
     pub edge: crate::edge::EdgeConfig,
+    /// How the photograph's file rounded its values (its tone curve and code step), for the
+    /// camera noise model; `None` for floating-point data.
+    pub quantisation: Option<likelihood::nlf::Quantisation>,
 }
 
 /// Estimate the defocus map of a luminance image with `method`. `model` is required for the
@@ -118,9 +121,14 @@ pub fn estimate(
         return estimate_whole(image, method, options, model, timings);
     }
     // Every tile must see the noise level of the whole photograph, not its own.
+    let quant = options.quantisation.as_ref();
     let fixed_noise = |cfg: &LikelihoodConfig, timings: &mut Timings| {
         let mut cfg = cfg.clone();
-        if cfg.noise_sigma.is_none() {
+        if let Some(level) = timings.time("noise estimate", || {
+            likelihood::camera_noise_level(image, &cfg, quant)
+        }) {
+            cfg.noise_level = Some([level.a, level.b]);
+        } else if cfg.noise_sigma.is_none() {
             cfg.noise_sigma = Some(timings.time("noise estimate", || {
                 likelihood::noise::estimate_noise_sigma(image)
             }));
@@ -161,7 +169,12 @@ fn estimate_whole(
                 cfg.orientations = likelihood::Orientations::One;
             }
             cfg.k = 1;
-            let feature = likelihood::compute_feature(image, &cfg, timings)?;
+            let feature = likelihood::compute_feature_rounded(
+                image,
+                &cfg,
+                options.quantisation.as_ref(),
+                timings,
+            )?;
             Ok(feature
                 .radii
                 .into_iter()
@@ -180,7 +193,9 @@ fn estimate_whole(
         Method::Rtf | Method::Full => {
             let model = model
                 .ok_or_else(|| DmeError::Config(format!("method '{method}' needs a model")))?;
-            model.estimate(image, timings)
+            model
+                .estimate_with_stats(image, options.quantisation.as_ref(), timings)
+                .map(|(map, _)| map)
         }
     }
 }

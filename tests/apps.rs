@@ -429,6 +429,8 @@ fn write_example_plot() {
                 best_accuracy: 0.8,
                 auc: pr_auc(&c),
                 curve: c,
+                rules: Vec::new(),
+                per_image_best: 0.9,
             }
         })
         .collect();

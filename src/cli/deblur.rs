@@ -167,14 +167,12 @@ impl MapSource {
         let method = self.method.unwrap_or_else(super::estimate::default_method);
         let model = super::estimate::load_model(method, self.model.as_deref())?;
         let luminance = self.read.luminance(image);
-        let map = dme::estimate(
-            &luminance,
-            method,
-            &EstimateOptions::default(),
-            model.as_ref(),
-            timings,
-        )
-        .with_context(|| format!("{}", input.display()))?;
+        let options = EstimateOptions {
+            quantisation: image.quantisation(&self.read.input_transfer),
+            ..EstimateOptions::default()
+        };
+        let map = dme::estimate(&luminance, method, &options, model.as_ref(), timings)
+            .with_context(|| format!("{}", input.display()))?;
         Ok(map)
     }
 }

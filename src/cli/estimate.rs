@@ -276,7 +276,11 @@ impl RunContext<'_> {
         let mut timings = Timings::default();
         let photo = timings.time("load", || args.read.load(&job.input))?;
         let image = args.read.luminance(&photo);
-        let map = dme::estimate(&image, self.method, self.options, self.model, &mut timings)
+        let options = EstimateOptions {
+            quantisation: photo.quantisation(&args.read.input_transfer),
+            ..self.options.clone()
+        };
+        let map = dme::estimate(&image, self.method, &options, self.model, &mut timings)
             .with_context(|| format!("{}", job.input.display()))?;
         if let Some(dir) = job.output.parent() {
             if !dir.as_os_str().is_empty() && !dir.is_dir() {

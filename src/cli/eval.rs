@@ -177,12 +177,16 @@ fn run_applications(
             if let Some(p) = cache.borrow().get(&(e.id.clone(), m)) {
                 return Ok(dme::Plane::clone(p));
             }
-            let img =
-                dme::imageio::load_luminance_as(&dataset.image_path(e), &dataset.input_transfer())?;
+            let (img, quantisation) =
+                dme::imageio::load_for_estimate(&dataset.image_path(e), &dataset.input_transfer())?;
+            let options = EstimateOptions {
+                quantisation,
+                ..options.clone()
+            };
             let map = dme::estimate(
                 &img,
                 m,
-                options,
+                &options,
                 models.get(m),
                 &mut dme::Timings::default(),
             )?;

@@ -155,9 +155,13 @@ pub struct LikelihoodArgs {
     /// Radius grid step of the likelihood, 0.01-1 px (ML methods).
     #[arg(long, default_value_t = 0.1, value_parser = parse_r_step)]
     r_step: f32,
-    /// Noise σ on [0, 1] intensities, 0-0.5 (default: estimated from each image).
+    /// Noise σ on [0, 1] intensities, 0-0.5, for every pixel (default: as --noise-model).
     #[arg(long, value_parser = parse_noise_sigma)]
     noise_sigma: Option<f32>,
+    /// Noise the ML methods assume: camera (a noise-level function of the intensity plus the
+    /// file's rounding, estimated from each image) or global (one σ per image, the paper's).
+    #[arg(long, value_name = "MODEL", default_value = "camera")]
+    noise_model: dme::likelihood::NoiseModel,
 }
 
 fn parse_window(s: &str) -> Result<usize, String> {
@@ -195,6 +199,7 @@ impl LikelihoodArgs {
                 window: self.window,
                 r_step: self.r_step,
                 noise_sigma: self.noise_sigma,
+                noise: self.noise_model,
                 ..Default::default()
             },
             ..Default::default()

@@ -276,7 +276,12 @@ fn evaluate_image(
     models: &Models,
 ) -> Result<ImageResult> {
     let image_path = dataset.image_path(entry);
-    let image = crate::imageio::load_luminance_as(&image_path, &dataset.input_transfer())?;
+    let (image, quantisation) =
+        crate::imageio::load_for_estimate(&image_path, &dataset.input_transfer())?;
+    let options = &EstimateOptions {
+        quantisation,
+        ..options.clone()
+    };
     let truth = dataset.ground_truth(entry)?;
     let gt_path = dataset.dir.join(&entry.ground_truth);
     if !truth.same_size(&image) {

@@ -23,11 +23,11 @@ pub use map::{
     MIN_MAP_RADIUS, PNG_MAP_SCALE,
 };
 pub use photo::{
-    check_writable, load_image, load_image_with, load_luminance, load_luminance_as,
-    write_color_png, write_grey_png, write_image, ColorImage, PhotoFormat, JPEG_QUALITY,
-    REC709_WEIGHTS,
+    check_writable, load_for_estimate, load_image, load_image_with, load_luminance,
+    load_luminance_as, write_color_png, write_grey_png, write_image, ColorImage, PhotoFormat,
+    JPEG_QUALITY, REC709_WEIGHTS,
 };
-pub use transfer::{InputTransfer, Transfer};
+pub use transfer::{InputTransfer, Quantisation, Transfer};
 
 /// An I/O error in a few words.
 pub(crate) fn io_reason(e: &std::io::Error) -> String {

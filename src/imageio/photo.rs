@@ -121,6 +121,27 @@ impl ColorImage {
         Plane::from_vec(r.width, r.height, data)
     }
 
+    /// How the file rounded the values the estimator reads as `how` says (`None` for
+    /// floating-point samples, which are not rounded).
+    pub fn quantisation(&self, how: &InputTransfer) -> Option<super::Quantisation> {
+        let step = self.code_step()?;
+        let (transfer, weights) = match self.transfer_as(how) {
+            Some(t) => (t, self.luminance_weights),
+            // The paper's protocol: stored values, Rec.601 luminance.
+            None => (Transfer::Linear, [0.299, 0.587, 0.114]),
+        };
+        let weight = if self.channels.len() == 1 {
+            1.0
+        } else {
+            weights.iter().map(|w| w * w).sum()
+        };
+        Some(super::Quantisation {
+            transfer,
+            step,
+            weight,
+        })
+    }
+
     /// The step between two code values, in [0, 1] units of the stored values (`None` for
     /// floating-point samples).
     pub fn code_step(&self) -> Option<f32> {
@@ -342,6 +363,16 @@ fn tiff_icc_profile(bytes: &[u8]) -> Option<Vec<u8>> {
 /// Decode an image and return its luminance, read as `how` says.
 pub fn load_luminance_as(path: &Path, how: &InputTransfer) -> Result<Plane> {
     Ok(load_image(path)?.luminance_as(how))
+}
+
+/// Decode an image and return what the estimator reads: its luminance as `how` says, and how
+/// the file rounded it.
+pub fn load_for_estimate(
+    path: &Path,
+    how: &InputTransfer,
+) -> Result<(Plane, Option<super::Quantisation>)> {
+    let img = load_image(path)?;
+    Ok((img.luminance_as(how), img.quantisation(how)))
 }
 
 /// Decode an image and return the Rec.601 luminance of its stored values (the paper's

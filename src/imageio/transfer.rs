@@ -130,6 +130,26 @@ impl<'de> Deserialize<'de> for Transfer {
     }
 }
 
+/// How an integer file's code values round the light: the tone curve they were encoded with,
+/// the step between codes (1/255 for 8 bits), and Σ w² of the luminance weights (1 for grey;
+/// the channels round independently).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Quantisation {
+    pub transfer: Transfer,
+    pub step: f32,
+    pub weight: f32,
+}
+
+impl Quantisation {
+    /// Variance of the rounding at linear light `l`: a uniform error of one code step,
+    /// scaled by the tone curve's slope there.
+    pub fn variance(&self, l: f32) -> f32 {
+        let v = self.transfer.to_encoded(l);
+        let s = self.transfer.slope(v) * self.step;
+        self.weight * s * s / 12.0
+    }
+}
+
 /// How the estimator reads a photograph's values (`--input-transfer`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub enum InputTransfer {

@@ -41,6 +41,36 @@ pub enum Diagonals {
     Split,
 }
 
+/// What the likelihood assumes of the image's noise (docs/DESIGN.md §2, §9).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NoiseModel {
+    /// One white-noise σ for the whole image (robustly estimated): the paper's model.
+    Global,
+    /// A camera's noise: a noise-level function σ²(I) = a·I + b of the intensity plus the
+    /// file's rounding, estimated from the image and applied per window.
+    Camera,
+}
+
+impl NoiseModel {
+    /// What a configuration that does not say means: the paper's model, which every model
+    /// file written before the camera's existed was trained with.
+    fn unstated() -> NoiseModel {
+        NoiseModel::Global
+    }
+}
+
+impl std::str::FromStr for NoiseModel {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "global" => Ok(NoiseModel::Global),
+            "camera" => Ok(NoiseModel::Camera),
+            other => Err(format!("unknown noise model '{other}' (global or camera)")),
+        }
+    }
+}
+
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct LikelihoodConfig {
@@ -53,8 +83,15 @@ pub struct LikelihoodConfig {
     pub r_step: f32,
     pub orientations: Orientations,
     pub diagonals: Diagonals,
-    /// Noise σ_z on [0, 1] intensities; `None` = estimate robustly (SPEC §2).
+    /// Noise σ_z on [0, 1] intensities, for every pixel; `None` = as `noise` says.
     pub noise_sigma: Option<f32>,
+    /// The noise model when `noise_sigma` is not given.
+    #[serde(default = "NoiseModel::unstated")]
+    pub noise: NoiseModel,
+    /// The camera noise level (a, b) to use instead of estimating it (tiles of one photograph
+    /// share the whole photograph's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_level: Option<[f32; 2]>,
     /// Fixed-point iterations per radius at most, and the relative tolerance that stops them.
     pub max_iterations: usize,
     pub tolerance: f32,
@@ -71,6 +108,8 @@ impl Default for LikelihoodConfig {
             orientations: Orientations::Two,
             diagonals: Diagonals::Both,
             noise_sigma: None,
+            noise: NoiseModel::Camera,
+            noise_level: None,
             // SPEC §2 stops at 10. L(r) is stationary in s, so one update of the iterate
             // warm-started from the previous radius is enough: against a converged reference
             // (30 iterations, tol 1e-7) the highest maximum moves by < 0.0001 px on average and
@@ -88,8 +127,11 @@ impl Default for LikelihoodConfig {
 pub struct Feature {
     pub radii: Vec<Plane>,
     pub rel_loglik: Vec<Plane>,
-    /// The noise σ_z the likelihood used.
+    /// The noise σ_z the likelihood used (1 with the camera model, whose variance is per
+    /// pixel).
     pub noise_sigma: f32,
+    /// The camera noise level (a, b) it used, with [`NoiseModel::Camera`].
+    pub noise_level: Option<nlf::NoiseLevel>,
 }
 
 /// Window sizes N accepted (odd): beyond 201 the per-pixel cost grows without benefit.
@@ -164,14 +206,41 @@ pub fn compute_feature(
     cfg: &LikelihoodConfig,
     timings: &mut Timings,
 ) -> Result<Feature> {
-    let band_rows = (BAND_PIXELS / image.width.max(1)).max(16);
-    compute_feature_banded(image, cfg, band_rows, timings)
+    compute_feature_rounded(image, cfg, None, timings)
 }
 
-/// [`compute_feature`] with an explicit band height (rows processed together).
+/// [`compute_feature`] of an image whose file rounded its values as `quant` says (the camera
+/// noise model accounts for that rounding).
+pub fn compute_feature_rounded(
+    image: &Plane,
+    cfg: &LikelihoodConfig,
+    quant: Option<&nlf::Quantisation>,
+    timings: &mut Timings,
+) -> Result<Feature> {
+    let band_rows = (BAND_PIXELS / image.width.max(1)).max(16);
+    compute_feature_banded(image, cfg, quant, band_rows, timings)
+}
+
+/// The camera noise level of `image` as `cfg` would use it (`None` for the other models).
+pub fn camera_noise_level(
+    image: &Plane,
+    cfg: &LikelihoodConfig,
+    quant: Option<&nlf::Quantisation>,
+) -> Option<nlf::NoiseLevel> {
+    if cfg.noise_sigma.is_some() || cfg.noise != NoiseModel::Camera {
+        return None;
+    }
+    Some(match cfg.noise_level {
+        Some([a, b]) => nlf::NoiseLevel { a, b },
+        None => nlf::estimate(image, quant),
+    })
+}
+
+/// [`compute_feature_rounded`] with an explicit band height (rows processed together).
 pub fn compute_feature_banded(
     image: &Plane,
     cfg: &LikelihoodConfig,
+    quant: Option<&nlf::Quantisation>,
     band_rows: usize,
     timings: &mut Timings,
 ) -> Result<Feature> {
@@ -186,9 +255,19 @@ pub fn compute_feature_banded(
             ),
         });
     }
-    let sigma = match cfg.noise_sigma {
-        Some(s) => s.max(noise::FLOOR),
-        None => timings.time("noise estimate", || noise::estimate_noise_sigma(image)),
+    // With the camera model the responses are divided by each window's noise variance, and
+    // the tables are those of unit noise: the likelihood then differs from the per-pixel one
+    // only by a constant per pixel, which moves neither its maxima nor their relative values.
+    let level = timings.time("noise estimate", || camera_noise_level(image, cfg, quant));
+    let inv_variance: Option<Plane> = level.map(|level| {
+        timings.time("noise variance", || {
+            nlf::window_variance(image, &level, quant, cfg.window).map(|v| 1.0 / v)
+        })
+    });
+    let sigma = match (cfg.noise_sigma, &level) {
+        (Some(s), _) => s.max(noise::FLOOR),
+        (None, Some(_)) => 1.0,
+        (None, None) => timings.time("noise estimate", || noise::estimate_noise_sigma(image)),
     };
     let radii = cfg.radii();
     let bank = GaborBank::new(cfg.window, cfg.orientations, cfg.diagonals);
@@ -264,18 +343,20 @@ pub fn compute_feature_banded(
                     || RowScratch::new(w, &plans, radii.len()),
                     |scratch, r| {
                         let mut out = RowFeature::new(w, k);
+                        let whiten = inv_variance.as_ref().map(|v| v.row(y0 + r));
                         #[cfg(target_arch = "x86_64")]
                         if use_fma {
                             // SAFETY: the CPU supports AVX2 and FMA (checked at run time).
                             unsafe {
                                 row_feature_fma(
-                                    &passes, &plans, &tables, &radii, fp, r, scratch, &mut out,
+                                    &passes, &plans, &tables, &radii, fp, r, whiten, scratch,
+                                    &mut out,
                                 )
                             };
                             return out;
                         }
                         row_feature::<false>(
-                            &passes, &plans, &tables, &radii, fp, r, scratch, &mut out,
+                            &passes, &plans, &tables, &radii, fp, r, whiten, scratch, &mut out,
                         );
                         out
                     },
@@ -299,6 +380,7 @@ pub fn compute_feature_banded(
         radii: radii_out,
         rel_loglik: rel_out,
         noise_sigma: sigma,
+        noise_level: level,
     })
 }
 
@@ -355,10 +437,11 @@ unsafe fn row_feature_fma(
     radii: &[f32],
     fp: FixedPoint,
     r: usize,
+    whiten: Option<&[f32]>,
     scratch: &mut RowScratch,
     out: &mut RowFeature,
 ) {
-    row_feature::<true>(passes, plans, tables, radii, fp, r, scratch, out)
+    row_feature::<true>(passes, plans, tables, radii, fp, r, whiten, scratch, out)
 }
 
 /// The feature of band-local row `r`: responses of every filter, then the curve and its maxima
@@ -372,6 +455,7 @@ fn row_feature<const FMA: bool>(
     radii: &[f32],
     fp: FixedPoint,
     r: usize,
+    whiten: Option<&[f32]>,
     scratch: &mut RowScratch,
     out: &mut RowFeature,
 ) {
@@ -424,6 +508,11 @@ fn row_feature<const FMA: bool>(
                 for l in 0..LANES {
                     // Lanes past the row's end repeat its last pixel; their results are dropped.
                     dst[l] = src[x0 + l.min(n_valid - 1)];
+                }
+                if let Some(inv) = whiten {
+                    for l in 0..LANES {
+                        dst[l] *= inv[x0 + l.min(n_valid - 1)];
+                    }
                 }
             }
             if FMA {

@@ -11,28 +11,9 @@
 //! a·I + b (non-negative, relative weights). The per-pixel variance is that function plus the
 //! rounding, averaged over the likelihood window with the weights the Gabor filters give it.
 
-use crate::imageio::Transfer;
 use crate::plane::Plane;
 
-/// How an integer file's code values round the light: the tone curve they were encoded with,
-/// the step between codes (1/255 for 8 bits), and Σ w² of the luminance weights (1 for grey;
-/// the channels round independently).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Quantisation {
-    pub transfer: Transfer,
-    pub step: f32,
-    pub weight: f32,
-}
-
-impl Quantisation {
-    /// Variance of the rounding at linear light `l`: a uniform error of one code step,
-    /// scaled by the tone curve's slope there.
-    pub fn variance(&self, l: f32) -> f32 {
-        let v = self.transfer.to_encoded(l);
-        let s = self.transfer.slope(v) * self.step;
-        self.weight * s * s / 12.0
-    }
-}
+pub use crate::imageio::Quantisation;
 
 /// σ²(I) = a·I + b on the analysed intensities.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -213,6 +194,7 @@ pub fn window_variance(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::imageio::Transfer;
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};
 

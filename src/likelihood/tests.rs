@@ -247,7 +247,7 @@ fn banded_processing_matches_a_single_band() {
         ..Default::default()
     };
     let whole = compute_feature(&img, &cfg, &mut Timings::default()).unwrap();
-    let banded = compute_feature_banded(&img, &cfg, 16, &mut Timings::default()).unwrap();
+    let banded = compute_feature_banded(&img, &cfg, None, 16, &mut Timings::default()).unwrap();
     assert_eq!(whole.radii, banded.radii);
     assert_eq!(whole.rel_loglik, banded.rel_loglik);
 }
@@ -272,4 +272,55 @@ fn one_orientation_uses_all_filters_and_swapped_subsets_are_worse() {
         energy < 0.05 * energy_h,
         "vertical difference of vertical stripes is small"
     );
+}
+
+/// `light` with Poisson–Gaussian noise σ²(I) = a·I + b.
+fn camera_noise(light: &Plane, a: f32, b: f32, seed: u64) -> Plane {
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let data = light
+        .data
+        .iter()
+        .map(|&v| {
+            let z: f32 = StandardNormal.sample(&mut rng);
+            (v + (a * v.max(0.0) + b).sqrt() * z).max(0.0)
+        })
+        .collect();
+    Plane::from_vec(light.width, light.height, data)
+}
+
+#[test]
+fn ml_finds_the_radius_under_strong_signal_dependent_noise() {
+    // A scene in linear light, bright on one side and dark on the other, so one σ cannot fit
+    // both; blurred uniformly, then the noise of a phone at high ISO.
+    let sharp = sharp_scene(128, 128, 11);
+    let light = Plane::from_fn(128, 128, |x, y| {
+        let shade = 0.05 + 0.9 * x as f32 / 127.0;
+        shade * (0.2 + 0.8 * sharp.get(x, y))
+    });
+    for r in [1.5f32, 3.0, 4.5] {
+        let blurred = blur_uniform(&light, r as f64);
+        let noisy = camera_noise(&blurred, 5e-3, 2e-5, 3);
+        let run = |noise: NoiseModel| {
+            let cfg = LikelihoodConfig {
+                k: 1,
+                noise,
+                ..Default::default()
+            };
+            let f = compute_feature(&noisy, &cfg, &mut Timings::default()).unwrap();
+            let err: f32 = f.radii[0].data.iter().map(|m| (m - r).abs()).sum::<f32>()
+                / f.radii[0].len() as f32;
+            (median(&f.radii[0].data), err, f.noise_level)
+        };
+        let (camera, camera_err, level) = run(NoiseModel::Camera);
+        let (global, global_err, _) = run(NoiseModel::Global);
+        assert!((camera - r).abs() <= 0.5, "r = {r}: camera median {camera}");
+        // One σ for the image reads the bright side's noise as detail everywhere.
+        assert!(
+            camera_err < 0.8 * global_err,
+            "r = {r}: camera MAE {camera_err}, global {global_err} (median {global})"
+        );
+        let level = level.expect("the camera model reports its noise level");
+        assert!((level.a - 5e-3).abs() < 0.3 * 5e-3, "{level:?}");
+    }
 }

@@ -31,11 +31,21 @@ impl BaseInputs {
 
     /// Compute the inputs of `image` with the model's own feature and basis settings.
     pub fn compute(image: &Plane, cfg: &RtfConfig, timings: &mut Timings) -> Result<BaseInputs> {
+        Self::compute_rounded(image, cfg, None, timings)
+    }
+
+    /// [`BaseInputs::compute`] of an image whose file rounded its values as `quant` says.
+    pub fn compute_rounded(
+        image: &Plane,
+        cfg: &RtfConfig,
+        quant: Option<&crate::likelihood::nlf::Quantisation>,
+        timings: &mut Timings,
+    ) -> Result<BaseInputs> {
         // The edge maps and the local statistics do not depend on the feature: the branches
         // run side by side.
         let mut side_timings = Timings::default();
         let (feature, (edge, stats)) = rayon::join(
-            || crate::likelihood::compute_feature(image, &cfg.likelihood, timings),
+            || crate::likelihood::compute_feature_rounded(image, &cfg.likelihood, quant, timings),
             || {
                 let edge = if cfg.basis.uses_edges() {
                     side_timings.time("edge", || crate::edge::all_bases(image, &cfg.edge).to_vec())
@@ -292,8 +302,8 @@ pub fn cached_base_inputs(
             }
         }
     }
-    let image = crate::imageio::load_luminance_as(image_path, transfer)?;
-    let base = BaseInputs::compute(&image, cfg, &mut Timings::default())?;
+    let (image, quant) = crate::imageio::load_for_estimate(image_path, transfer)?;
+    let base = BaseInputs::compute_rounded(&image, cfg, quant.as_ref(), &mut Timings::default())?;
     if let Some(cf) = &cache_file {
         if let Some(dir) = cf.parent() {
             let _ = std::fs::create_dir_all(dir);

@@ -138,13 +138,16 @@ impl Model {
 
     /// Run the model's whole pipeline (its own feature and basis settings) on an image.
     pub fn estimate(&self, image: &Plane, timings: &mut Timings) -> Result<Plane> {
-        self.estimate_with_stats(image, timings).map(|(m, _)| m)
+        self.estimate_with_stats(image, None, timings)
+            .map(|(m, _)| m)
     }
 
-    /// [`Model::estimate`], also returning every stage's CG statistics.
+    /// [`Model::estimate`] of an image whose file rounded its values as `quant` says, also
+    /// returning every stage's CG statistics.
     pub fn estimate_with_stats(
         &self,
         image: &Plane,
+        quant: Option<&crate::likelihood::nlf::Quantisation>,
         timings: &mut Timings,
     ) -> Result<(Plane, Vec<SolveStats>)> {
         let min = crate::likelihood::MIN_SIDE;
@@ -155,7 +158,7 @@ impl Model {
                 message: format!("too small: the likelihood needs at least {min}×{min} pixels"),
             });
         }
-        let base = BaseInputs::compute(image, &self.config, timings)?;
+        let base = BaseInputs::compute_rounded(image, &self.config, quant, timings)?;
         Ok(timings.time("rtf", || self.predict_base(&base)))
     }
 
