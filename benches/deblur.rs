@@ -1,5 +1,5 @@
 //! Deblurring (paper §5.1) of a 360×360 RGB crop of the bundled photograph with its full-method
-//! map: the target is ≤ 5 s. The map is estimated once, outside the measurement.
+//! map. The map is estimated once, outside the measurement.
 
 // The binary's allocator (src/main.rs), so the figures are what `dme` runs.
 #[global_allocator]

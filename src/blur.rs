@@ -1,4 +1,4 @@
-//! The spatially varying disk blur B of a defocus map (per-pixel GATHER, SPEC §6) and its
+//! The spatially varying disk blur B of a defocus map (per-pixel GATHER, DESIGN.md §6) and its
 //! exact adjoint Bᵀ (SCATTER): the synthetic dataset blurs with B ([`gather_blur`]), and
 //! deblurring ([`crate::apps::deblur`]) inverts it — one operator, so the deconvolution
 //! model is exactly the one the data was made with.
@@ -20,9 +20,9 @@ use crate::psf;
 
 /// Radii are rounded to this step so kernels can be cached (the synthetic dataset's step).
 pub const RADIUS_STEP: f64 = 0.05;
-/// Radii below this are a 1×1 delta (SPEC §1: r = 0.5 is no blur).
+/// Radii below this are a 1×1 delta (DESIGN.md §1: r = 0.5 is no blur).
 pub const MIN_RADIUS: f64 = 0.5;
-/// Radii are clamped to the top of the SPEC range, so a stray value cannot make huge kernels.
+/// Radii are clamped to the top of the estimator's range (DESIGN.md §1), so a stray value cannot make huge kernels.
 pub const MAX_RADIUS: f64 = 6.0;
 
 /// Round a map value to the cached radius grid, clamped to [`MIN_RADIUS`, `MAX_RADIUS`].

@@ -6,8 +6,7 @@ use std::process::ExitCode;
 
 /// mimalloc keeps freed pages for the next allocation of the same size, where glibc returns
 /// large blocks to the kernel and faults them in again: the edge solves and the likelihood
-/// allocate many image-sized buffers. Measured on a 360×360 photograph, default method:
-/// system time 0.25 → 0.07 s, wall 10–20 % less; peak memory on 4000×3000 1.85 → 2.23 GB.
+/// allocate many image-sized buffers (docs/DESIGN.md §12).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

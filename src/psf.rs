@@ -1,5 +1,5 @@
 //! Point spread functions: the disk kernel (MATLAB `fspecial('disk', r)`), Gaussians, and the
-//! σ ↔ r conversion table of SPEC §1. One disk generator serves synthesis, spectra and deblurring.
+//! σ ↔ r conversion table of DESIGN.md §1. One disk generator serves synthesis, spectra and deblurring.
 
 use crate::plane::Plane;
 
@@ -137,7 +137,7 @@ pub fn gaussian_1d(sigma: f64, half: usize) -> Vec<f32> {
     taps.iter().map(|&t| (t / sum) as f32).collect()
 }
 
-/// Karaali & Jung's Gaussian σ → disk radius r table (SPEC §1).
+/// Karaali & Jung's Gaussian σ → disk radius r table (DESIGN.md §1).
 const SIGMA_TO_RADIUS: [(f64, f64); 23] = [
     (0.300, 0.50),
     (0.500, 0.75),

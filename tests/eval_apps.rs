@@ -40,7 +40,7 @@ fn deblur_and_detect_tables_and_plot() {
         .parse()
         .unwrap();
     assert!(true_gain > 0.5, "{gain_line}");
-    // The SPEC's B exactly (no map erosion, no in-focus blur), recorded with the results.
+    // DESIGN.md §7's plain B exactly (no map erosion, no in-focus blur), recorded with the results.
     let settings = dir.path().join("deblur.json");
     deblur_eval(&[
         "--deblur-erosion",

@@ -1,4 +1,4 @@
-//! The realistic benchmark sets (SPEC §6): determinism, layout, ground-truth range, the cache
+//! The realistic benchmark sets (DESIGN.md §6): determinism, layout, ground-truth range, the cache
 //! of the bundled set, and the light-field set when `../shared/data/lightfield` is present.
 //! (The CLI wiring of these sets belongs to `dme synth` / `dme eval`; these tests call the
 //! library that the CLI calls.)
@@ -156,7 +156,7 @@ fn shared_lightfield() -> Option<PathBuf> {
         env!("CARGO_MANIFEST_DIR"),
         "/../shared/data/lightfield"
     ));
-    let alt = PathBuf::from("/work/shared/data/lightfield");
+    let alt = PathBuf::from("../shared/data/lightfield");
     [dir, alt].into_iter().find(|d| d.is_dir())
 }
 

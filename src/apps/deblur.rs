@@ -1,38 +1,25 @@
-//! Non-blind, spatially varying deconvolution with a defocus map (paper eq. 7, SPEC §7):
+//! Non-blind, spatially varying deconvolution with a defocus map (paper eq. 7, DESIGN.md §7):
 //! min_x ‖Bx − y‖² + λ(‖D_h x‖_α^α + ‖D_v x‖_α^α), by IRLS with preconditioned CG.
 //!
 //! IRLS replaces |u|^α by its quadratic majoriser (α/2)·w·u², w = max(|u|, floor)^(α−2) at the
 //! current estimate, so each pass solves the normal equations
 //! (BᵀB + (λα/2)(D_hᵀW_hD_h + D_vᵀW_vD_v)) x = Bᵀy. The α/2 factor makes the fixed point the
-//! stationary point of eq. 7 itself (the SPEC gives the weights, not the scaling).
+//! stationary point of eq. 7 itself.
 //! The colour channels share B, so they are solved as one block-diagonal system: one CG whose
 //! vectors hold all channels of a pixel together, and one pass over the kernels per product.
 //! Photographs over 2.4 MP are solved in overlapping tiles, so memory is that of one tile.
 //!
-//! Departure from SPEC §7 (`map_erosion`, default 3; 0 with `in_focus_blur` 0 is the SPEC's B
-//! exactly): B is built
-//! from the map's local minimum over a (2k+1)² window, not from the map itself. Deconvolution
-//! punishes an overestimated radius (ringing) far more than an underestimated one (a little
-//! blur left), and near a depth edge the radius is uncertain twice over: an estimated map
-//! smears its step over a few pixels, and even the true map's gather blur does not model
-//! occlusion (the real image never mixes the hidden side into a boundary pixel). Measured with
-//! `dme eval --deblur` (README), k = 3 raised the true map's gain from +0.69 to +0.97 dB on the
-//! RGB-D renders and from −0.20 to +1.26 dB on the light fields, the best of k = 0, 3, 5, 8
-//! for the true map on both, while costing it 0.07 dB on the synthetic split (whose gather
-//! blur is exactly B).
+//! Two departures from the plain B of DESIGN.md §7 (both off gives it exactly):
+//! * `map_erosion` (default 3): B is built from the map's minimum over a (2k+1)² window.
+//!   Deconvolution punishes an overestimated radius (ringing) far more than an underestimated
+//!   one, and near a depth edge the radius is uncertain twice over (an estimated map smears
+//!   its step; the gather blur does not model occlusion).
+//! * `in_focus_blur` c (default 0.6 px): B uses √(r² − c²). A map estimated from a photograph
+//!   reads its in-focus parts as blurred by what the lens, sensor and demosaicing leave at
+//!   best focus; deconvolving that would sharpen past it into halos. c comes from the median
+//!   in-focus reading on all-in-focus photographs that no evaluation set uses.
 //!
-//! Second departure (`in_focus_blur` c, default 0.6 px; 0 = off): B uses √(r² − c²) for radius r
-//! (blurs compose roughly by adding r²; at c = 0.6 radii up to ≈ 0.78 px become the identity, the
-//! 0.5 px disk). A map estimated from
-//! a photograph reads its in-focus parts as blurred by what the lens, the sensor and the
-//! demosaicing leave at best focus: on the 24 all-in-focus Kodak photographs (used neither for
-//! training nor for evaluation) the full method reads a median of 0.79 px, where a sharp pixel's
-//! ground truth is 0.5. Deconvolving that blur sharpens past what the lens delivers at best
-//! focus: halos and amplified noise on exactly the parts that were sharp. c = √(0.79² − 0.5²)
-//! makes the median in-focus pixel of those photographs the identity; it changes a radius of 2
-//! by 0.09 px and one of 4 by 0.05 px. Measured with `dme eval --deblur` (README): the full
-//! map's gain went from −0.13 to +0.17 dB on the RGB-D renders, from +0.79 to +0.71 on the
-//! light fields and from +1.71 to +1.57 on the synthetic split.
+//! The figures behind both are in docs/RESULTS.md (deblurring).
 
 use serde::{Deserialize, Serialize};
 
@@ -46,7 +33,7 @@ use crate::tiling::{tiles, TILE_ABOVE_PIXELS, TILE_CORE};
 /// median read on all-in-focus photographs (module documentation).
 pub const IN_FOCUS_BLUR: f32 = 0.6;
 
-/// Settings of the deconvolution; the defaults are the paper's (λ, α) and SPEC §7's solver.
+/// Settings of the deconvolution; the defaults are the paper's (λ, α) and DESIGN.md §7's solver.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct DeblurConfig {

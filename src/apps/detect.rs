@@ -1,4 +1,4 @@
-//! Defocus blur detection by thresholding the map (paper eq. 8, SPEC §7):
+//! Defocus blur detection by thresholding the map (paper eq. 8, DESIGN.md §7):
 //! L[n] = 1 if d[n] > τ, τ = (1 − β)·d_min + β·d_max.
 
 use std::path::Path;

@@ -1,8 +1,8 @@
 //! `dme eval`: run methods over a dataset and print the paper's error tables.
 //!
 //! Structure: `run` resolves the dataset folder(s) and the shared settings, then hands each set
-//! to one evaluation flavour (today: defocus-map error, `eval_maps`). Further flavours
-//! (deblurring, blur detection) add their flags to `Args` and a branch in `run`.
+//! to one evaluation flavour: defocus-map error, or with `--deblur` / `--detect` the
+//! applications.
 
 use std::path::{Path, PathBuf};
 
@@ -77,7 +77,7 @@ pub struct Args {
     deblur: bool,
     /// With --deblur: the blur is built from each map's minimum over a (2K+1)² window, for
     /// every method and the true map alike (0 = the maps as given; with
-    /// --deblur-in-focus-blur 0 too, SPEC §7's B).
+    /// --deblur-in-focus-blur 0 too, DESIGN.md §7's B).
     #[arg(long, value_name = "K", requires = "deblur",
           default_value_t = dme::apps::DeblurConfig::default().map_erosion)]
     deblur_erosion: usize,

@@ -1,4 +1,4 @@
-//! `dme synth`: write the synthetic dataset (SPEC §6) or, with --realistic, the realistic one.
+//! `dme synth`: write the synthetic dataset (DESIGN.md §6) or, with --realistic, the realistic one.
 
 use std::path::PathBuf;
 

@@ -1,4 +1,4 @@
-//! On-disk dataset layout (SPEC §6): a folder with `manifest.json` plus PNG images and
+//! On-disk dataset layout (DESIGN.md §6): a folder with `manifest.json` plus PNG images and
 //! single-channel EXR ground-truth maps, paths relative to the folder.
 
 use std::path::{Path, PathBuf};

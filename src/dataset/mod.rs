@@ -1,4 +1,4 @@
-//! Datasets: the on-disk manifest format, the synthetic generator (SPEC §6) and the realistic
+//! Datasets: the on-disk manifest format, the synthetic generator (DESIGN.md §6) and the realistic
 //! renderers (light-field refocusing, RGB-D layered rendering).
 
 pub mod camera;

@@ -1,6 +1,6 @@
 //! Canny edge detection on Gaussian-derivative gradients: non-maximum suppression along the
 //! gradient direction, then hysteresis between a high threshold (a fraction of the largest
-//! gradient, SPEC §4) and a low one (a fraction of the high).
+//! gradient, DESIGN.md §4) and a low one (a fraction of the high).
 
 use super::filters::{bilinear, Gradient};
 use crate::plane::Plane;

@@ -1,4 +1,4 @@
-//! Edge-based defocus estimators (SPEC §4, paper §2.1 and §3.3), the RTF's linear basis:
+//! Edge-based defocus estimators (DESIGN.md §4, paper §2.1 and §3.3), the RTF's linear basis:
 //! Zhuo & Sim ([`zhuo_sim`]), variance ratio ([`variance_ratio`], a reconstruction) and
 //! structure-guided ([`structure_guided`], a stand-in), all measuring a Gaussian blur σ at
 //! Canny edges and spreading it with the shared matting propagation ([`propagation`]).
@@ -31,7 +31,7 @@ use self::propagation::{MattingSystem, PropagationSettings, SparseMap};
 use crate::plane::Plane;
 use crate::psf::{radius_to_sigma, sigma_to_radius};
 
-/// Every tunable of the edge-based estimators (SPEC §4 defaults).
+/// Every tunable of the edge-based estimators (DESIGN.md §4 defaults).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct EdgeConfig {
@@ -52,16 +52,16 @@ pub struct EdgeConfig {
     /// Zhuo–Sim: spatial sd of the sparse joint bilateral filter (pixels).
     pub bilateral_spatial_sigma: f64,
     /// Zhuo–Sim: range sd of the sparse joint bilateral filter, on the [0, 1] guide
-    /// (SPEC: 0.1 · 3.3).
+    /// (DESIGN.md §4: 0.1 · 3.3).
     pub bilateral_range_sigma: f64,
     /// Variance ratio: scale σ_d of its Gaussian-derivative filters.
     pub variance_derivative_sigma: f64,
     /// Variance ratio: sd σ_w of the Gaussian window laid along the gradient direction.
     pub variance_window_sigma: f64,
     /// Variance ratio: undo the finite window's bias exactly (see [`variance_ratio`]);
-    /// false gives SPEC's plain ratio.
+    /// false gives the plain ratio (DESIGN.md §4).
     pub variance_window_correction: bool,
-    /// Structure-guided: weight λ of the TV-L1 fidelity term (SPEC: 0.4–1).
+    /// Structure-guided: weight λ of the TV-L1 fidelity term (DESIGN.md §4: 0.4–1).
     pub tv_lambda: f64,
     /// Structure-guided: Chambolle–Pock iterations.
     pub tv_iterations: usize,
@@ -69,9 +69,8 @@ pub struct EdgeConfig {
     pub matting_epsilon: f64,
     /// Weight λ of the sparse estimates in (L + λD) d = λ D ŝ.
     pub matting_lambda: f64,
-    /// Propagation solve: stop at ‖b − A d‖ ≤ tolerance · ‖b‖. Measured on a 360×360
-    /// photograph (kodim05) against a 1e-10 solve: 1e-2 → 18 iterations, largest radius
-    /// error 0.004 px; 1e-3 → 30 iterations, 0.0003 px; 1e-4 → 39 iterations, 0.00006 px.
+    /// Propagation solve: stop at ‖b − A d‖ ≤ tolerance · ‖b‖ (1e-2 keeps the maps within
+    /// thousandths of a pixel of a tight solve; docs/RESULTS.md).
     pub solver_tolerance: f64,
     /// Propagation solve: iteration cap (reaching it is logged under DME_EDGE_DEBUG).
     pub solver_max_iterations: usize,
@@ -169,7 +168,7 @@ impl EdgeAnalysis {
     }
 }
 
-/// σ map → disk-radius map (SPEC §1 table, clamped to [0.5, 6]).
+/// σ map → disk-radius map (DESIGN.md §1 table, clamped to [0.5, 6]).
 pub fn sigma_map_to_radius(sigma: &Plane) -> Plane {
     sigma.map(|s| sigma_to_radius(s as f64) as f32)
 }
@@ -218,8 +217,7 @@ pub fn structure_guided(image: &Plane, cfg: &EdgeConfig) -> Plane {
 /// All three maps, `[Zhuo–Sim, variance ratio, structure-guided]`, sharing the gradients,
 /// the edges, the Zhuo–Sim sparse estimates and the input's matting Laplacian levels; the
 /// structure guide is built beside the input's system, and its solve starts from the
-/// Zhuo–Sim map (the same estimates along a similar guide: 22 → 17 CG iterations on the
-/// coffee crop, within 0.015 px of a tight solve).
+/// Zhuo–Sim map (the same estimates along a similar guide, so fewer iterations).
 pub fn all_bases(image: &Plane, cfg: &EdgeConfig) -> [Plane; 3] {
     let analysis = EdgeAnalysis::new(image, cfg);
     let zs_sparse = analysis.zhuo_sim_sparse(image, cfg);

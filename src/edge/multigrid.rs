@@ -20,12 +20,6 @@
 //! (one pass), the post-sweep, and CG's f64 product. Systems that differ only by their
 //! diagonal share the transfers and Galerkin products ([`OperatorLevels`]).
 //!
-//! Measured with valgrind (instructions, which do not depend on the machine's load) for all
-//! three edge maps of one 239×239 synthetic image, including everything around the solves:
-//! 6.78 G before this module's second round of work (2×2 coarse aggregates, Galerkin and
-//! transfer tables, AVX2 dispatch, shared levels; with the row-wise TV-L1 and matting
-//! Laplacian, and the structure solve started from the Zhuo–Sim map) and 2.37 G after.
-
 use super::grid::{GridOperator, Transfer};
 pub use super::sparse::Csr;
 use super::sparse::{cholesky, cholesky_solve};
@@ -33,12 +27,8 @@ pub use super::stencil::Stencil;
 
 /// Aggregate side of the transfer below `level`: 3×3 pixels, then 2×2 coarse nodes.
 ///
-/// Why: the coarse levels' coarsening limits convergence more than the finest one does.
-/// Measured at tolerance 1e-2 (iterations of the three solves; coffee 360×360 and two
-/// 239×239 synthetic images): 3×3 everywhere 32–35, 20–24, 22–28; 3×3 then 2×2 (with the
-/// correction ×1.5 below) 16–22, 10–11, 12–16, 25 % less CPU per image; 2×2 everywhere
-/// needs fewer iterations still (11–14) but costs more per cycle, the W-cycle visiting the
-/// larger coarse levels more often.
+/// Why: the coarse levels' coarsening limits convergence more than the finest one does, and
+/// 2×2 everywhere costs more per cycle than it saves in iterations (docs/RESULTS.md).
 fn aggregate_side(level: usize) -> usize {
     if level == 0 {
         3
@@ -234,14 +224,10 @@ impl Hierarchy {
             levels,
             transfers,
             coarsest,
-            // Measured on a 180×180 photograph crop (ZS sparse map, tolerance 1e-3): V-cycle
-            // 44 iterations, V-cycle with correction ×1.5 32, W-cycle 26 at the same cost.
+            // A W-cycle converges in fewer iterations than a V-cycle at the same cost.
             cycle_index: 2,
-            // Over-correction: the piecewise-affine coarse space undershoots smooth errors.
-            // With the 3×3-then-2×2 aggregates, at tolerance 1e-2 (coffee 360×360):
-            // ×1.3 20–25 iterations, ×1.5 16–22, ×1.6 15–20 with larger errors.
-            // Against a 1e-8 solve the maps stay within 0.005 px on average images and
-            // 0.12 px at one pixel of coffee (mean 0.0002 px).
+            // Over-correction: the piecewise-affine coarse space undershoots smooth errors;
+            // 1.5 is the largest factor that keeps the maps' error negligible.
             correction_scale: 1.5,
         }
     }

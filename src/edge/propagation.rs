@@ -1,4 +1,4 @@
-//! Propagation of sparse edge estimates to a full map (SPEC §4), shared by the three
+//! Propagation of sparse edge estimates to a full map (DESIGN.md §4), shared by the three
 //! edge-based estimators: Levin et al.'s matting Laplacian L of a grey guide (3×3 windows),
 //! then (L + λD) d = λ D ŝ with D the diagonal edge mask, solved by multigrid-preconditioned
 //! CG ([`super::multigrid`]).
@@ -6,13 +6,7 @@
 //! Set `DME_EDGE_DEBUG=1` to print every solve's iterations, residual and times to stderr;
 //! the same figures are returned as [`SolveStats`].
 //!
-//! Measured at 360×360 with the session-2 hierarchy (kodim05 crop, tolerance 1e-2): Zhuo–Sim
-//! 18 iterations, variance ratio 22, structure guide 33 (a first version with constant-only
-//! 2×2 aggregation needed 358–492 at 1e-6; Jacobi-PCG needs thousands). Now, on the harder
-//! coffee crop: 16, 19 and 16 iterations (the structure solve warm-started), 20–45 ms setup
-//! and 0.2–0.4 s solve each on the shared 2-core machine (`DME_EDGE_DEBUG`); the maps stay
-//! within 0.12 px at one pixel (mean 0.0006 px) of a 1e-8 solve
-//! (`cargo run --release --example edge_tol -- 0 crop.png`).
+//! Iteration counts and the maps' distance to a tight solve: docs/RESULTS.md (edge maps).
 
 use super::grid::GridOperator;
 pub use super::multigrid::SolveStats;

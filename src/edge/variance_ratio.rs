@@ -1,7 +1,7 @@
 //! Variance-ratio edge estimator — a RECONSTRUCTION. The paper's [20] estimates defocus "by
 //! analyzing the ratio of the variances of the first- and second-order gradients"; that
 //! source was not identified, so this module builds the estimator from the idea alone
-//! (SPEC §4), and is not a faithful port of any published code.
+//! (DESIGN.md §4), and is not a faithful port of any published code.
 //!
 //! For a step of height A blurred by a Gaussian of total scale s, f′ = A·g_s and f″ = A·g_s′,
 //! so ∫f′² / ∫f″² = 2s². Measured with Gaussian-derivative filters of scale σ_d, s² = σ² + σ_d².
@@ -10,7 +10,7 @@
 //! weights the tails of f″² less than those of f′², which biases the plain ratio; for a
 //! Gaussian window the weighted ratio is exactly ρ = 2s² + s⁴/σ_w², which we invert:
 //! s² = σ_w²(sqrt(1 + ρ/σ_w²) − 1) (without it the estimate reads high, by ~37 % at
-//! σ = 3 with σ_w = 2.5). `variance_window_correction = false` gives the plain ρ/2 of SPEC §4.
+//! σ = 3 with σ_w = 2.5). `variance_window_correction = false` gives the plain ρ/2 of DESIGN.md §4.
 
 use super::filters::{bilinear, Gradient, Hessian};
 use super::propagation::SparseMap;

@@ -1,4 +1,4 @@
-//! Zhuo & Sim 2011 (the paper's [21]), as SPEC §4 pins it: the ratio of Gaussian-derivative
+//! Zhuo & Sim 2011 (the paper's [21]), as DESIGN.md §4 pins it: the ratio of Gaussian-derivative
 //! gradient magnitudes at two scales at Canny edges gives the edge's blur σ, a sparse joint
 //! bilateral filter removes outliers, and the matting propagation fills the map.
 //!

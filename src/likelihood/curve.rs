@@ -1,7 +1,7 @@
-//! Per-pixel likelihood curve L(r) (SPEC §2) and its K highest local maxima (SPEC §3).
+//! Per-pixel likelihood curve L(r) (DESIGN.md §2) and its K highest local maxima (DESIGN.md §3).
 //!
 //! Pixels are processed in chunks of `LANES` so every loop over a chunk vectorises; per radius
-//! the latent gradient variance s is found by the fixed point of SPEC §2, warm-started from
+//! the latent gradient variance s is found by the fixed point of DESIGN.md §2, warm-started from
 //! the previous radius.
 
 use super::responses::fmadd;

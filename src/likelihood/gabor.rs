@@ -1,4 +1,4 @@
-//! The Gabor bank of Zhu et al. 2013 for window N (SPEC §2), and its per-orientation subsets.
+//! The Gabor bank of Zhu et al. 2013 for window N (DESIGN.md §2), and its per-orientation subsets.
 //!
 //! f_i[n] = w[n]·exp(−2πj(a1·n_row + a2·n_col)/N), w a separable Gaussian (σ_w = N/4, peak 1).
 //! Both factors are separable, so f_i = g_{a1}[n_row] · g_{a2}[n_col] with 1-D complex taps g_a.

@@ -1,5 +1,5 @@
-//! Two-orientation localized-frequency likelihood (paper §3.1, SPEC §2) and its K-maxima
-//! feature (paper §3.2, SPEC §3).
+//! Two-orientation localized-frequency likelihood (paper §3.1, DESIGN.md §2) and its K-maxima
+//! feature (paper §3.2, DESIGN.md §3).
 
 pub mod curve;
 pub mod gabor;
@@ -110,11 +110,8 @@ impl Default for LikelihoodConfig {
             noise_sigma: None,
             noise: NoiseModel::Camera,
             noise_level: None,
-            // SPEC §2 stops at 10. L(r) is stationary in s, so one update of the iterate
-            // warm-started from the previous radius is enough: against a converged reference
-            // (30 iterations, tol 1e-7) the highest maximum moves by < 0.0001 px on average and
-            // the 5th by 0.003 px (`examples/ml_cost.rs`); ML MAE/MSE on the synthetic test
-            // split are unchanged (0.338/0.656) and the stage is 30 % faster than with 2.
+            // One update of the iterate, warm-started from the previous radius: L(r) is
+            // stationary in s, so more iterations do not move the maxima (DESIGN.md §2).
             max_iterations: 1,
             tolerance: 1e-4,
         }

@@ -1,4 +1,4 @@
-//! Robust noise estimate σ_z (SPEC §2): Immerkær's estimator on 16×16 blocks, the 10th
+//! Robust noise estimate σ_z (DESIGN.md §2): Immerkær's estimator on 16×16 blocks, the 10th
 //! percentile of the blocks, floored at 1e-3. Over the whole image Immerkær measures texture,
 //! not noise, and overestimates σ_z on sharp textured images.
 

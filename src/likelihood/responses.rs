@@ -1,7 +1,7 @@
 //! Filter responses p_i[n] = |(f_i ⊗ y^∇)[n]|² for a band of rows, by separable filtering:
 //! every Gabor filter is g_{a1}[row] · g_{a2}[col], so one horizontal pass per distinct a2
 //! (shared by all filters with that a2) and one vertical pass per filter give the exact
-//! 2-D convolution with mirror padding. (SPEC §2 suggests FFT; the separable passes compute
+//! 2-D convolution with mirror padding. (DESIGN.md §2 suggests FFT; the separable passes compute
 //! the same sums with ~10× less arithmetic at N = 41 and stream in bands, so no image-sized
 //! spectrum is held; `tests::separable_equals_direct_2d` pins the equivalence.)
 

@@ -1,5 +1,4 @@
-//! Real optical defocus from 4D light fields by shift-and-add refocusing (SPEC §6,
-//! `../shared/data/README.md`).
+//! Real optical defocus from 4D light fields by shift-and-add refocusing (DESIGN.md §6).
 //!
 //! A light field here is a 9×9 grid of views in the HCI benchmark layout: view index
 //! `9·row + col`, centre view 40, and the centre view's disparity `d` in pixels per view step.

@@ -1,4 +1,4 @@
-//! Realistic defocus benchmark (SPEC §6): real optical defocus from light fields by
+//! Realistic defocus benchmark (DESIGN.md §6): real optical defocus from light fields by
 //! shift-and-add refocusing ([`lightfield`]), and occlusion-aware layered rendering of real
 //! RGB-D scenes through a thin lens ([`rgbd`], scenes bundled in `fixtures/rgbd/`, see
 //! [`scenes`]). Each set is written twice, clean and with white noise, as datasets.

@@ -1,11 +1,11 @@
-//! Occlusion-aware layered rendering of an RGB-D scene through a thin lens (SPEC §6).
+//! Occlusion-aware layered rendering of an RGB-D scene through a thin lens (DESIGN.md §6).
 //!
 //! An all-in-focus image with a disparity map is cut into depth layers by blur radius
 //! `r = κ|d − d_f|`. From far to near, each layer's premultiplied colour and its alpha are
 //! blurred with the layer's disk ([`crate::psf::disk_kernel`]) and composited "over" what lies
 //! behind. The result is divided by the accumulated alpha: pixels hidden behind an occluder
 //! have no colour in the source, and compositing over black would leave dark seams at every
-//! layer boundary, which read as sharp detail (SPEC §6, trap 1).
+//! layer boundary, which read as sharp detail (DESIGN.md §6, trap 1).
 
 use std::collections::BTreeMap;
 
@@ -32,7 +32,7 @@ pub struct ThinLens {
     pub kappa: f32,
 }
 
-/// Smallest and largest blur radius rendered (SPEC: r in [0.5, 6]; 0.5 = no blur).
+/// Smallest and largest blur radius rendered (DESIGN.md §6: r in [0.5, 6]; 0.5 = no blur).
 pub const MIN_RADIUS: f32 = 0.5;
 pub const MAX_RADIUS: f32 = 6.0;
 
@@ -88,7 +88,7 @@ impl RgbdScene {
 
     /// Downscale by `factor` (≤ 1) with area averaging, image and disparity alike; disparity
     /// values are multiplied by the factor, as disparities are lengths in pixels. This is how a
-    /// photograph that is not quite sharp at its stored size is made all-in-focus (SPEC §6,
+    /// photograph that is not quite sharp at its stored size is made all-in-focus (DESIGN.md §6,
     /// trap 2).
     pub fn downscaled(&self, factor: f64) -> RgbdScene {
         assert!(

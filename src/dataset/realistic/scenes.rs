@@ -18,17 +18,9 @@ const MOTORCYCLE_DISPARITY: &[u8] = include_bytes!("../../../fixtures/rgbd/motor
 pub const DISPARITY_PNG_SCALE: f32 = 256.0;
 
 /// Downscale applied to the bundled scene before rendering, so that the source is as sharp as
-/// an all-in-focus image can be (SPEC §6, trap 2). Measured with ML_2oris (median of the map
-/// over the 20 % most textured pixels): 1.13 at the stored size, 1.18 at 0.72 (the largest
-/// scale that would allow 360-pixel crops), 1.05 at 0.5, 1.00 at 0.35; most sharp reference
-/// photos (Kodak, BSDS) read 0.57–0.71 and the HCI renders 0.75–1.30. Halving the scale would
-/// halve an optical blur, but the reading falls by only 7 %: what remains is the estimator's
-/// floor on this scene, so SPEC's ≤ 0.6 is not reachable by downscaling. Fine high-contrast
-/// detail reads so in sharp photographs too: Kodak's kodim08 (houses, shutters) reads 1.03 on
-/// the same measure, and after a uniform 1 px disk blur both read alike (1.57 here, 1.65
-/// kodim08), where a source already 1 px soft would read higher. The full method reads 0.76 on
-/// these pixels here, 0.71–0.74 on Kodak. 0.5 is the sharpest scale measured that still leaves
-/// crops of a useful size (236 px).
+/// an all-in-focus image can be (DESIGN.md §6, trap 2): the sharpest scale measured that still
+/// leaves crops of a useful size (236 px); below it the estimator's reading of the source no
+/// longer falls (docs/RESULTS.md, realistic sets).
 pub const BUNDLED_SCENE_SCALE: f64 = 0.5;
 
 /// Pixels kept around a crop so the blur at its edges sees real scene content (disk half-width

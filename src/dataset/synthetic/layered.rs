@@ -5,10 +5,9 @@
 //! Why: in the paper's three kinds a radius boundary is a random line through one photograph,
 //! so it rarely coincides with an image edge, and the blur is a gather blur that ignores
 //! occlusion. In a photograph a depth edge is an object's outline: a strong, often sharp edge
-//! with the blurred background right behind it. `dme eval` shows the RTF reading such
-//! backgrounds too small on the realistic sets (true r ≥ 3: −0.65 px on the RGB-D renders,
-//! against −0.01 on the synthetic split). As second-stage training data it did not close that
-//! gap (README, "Where the errors are"); as a test kind it is the hardest for every method.
+//! with the blurred background right behind it, which the realistic sets have and the paper's
+//! kinds do not (docs/RESULTS.md, where the errors are). As a test kind it is the hardest for
+//! every method.
 
 use std::f32::consts::PI;
 

@@ -55,12 +55,11 @@ pub const MIN_GRADUAL_SPREAD: f32 = 1.0;
 ///
 /// `in_focus` is the share of radius draws that fall inside the depth of field. A thin lens
 /// blurs every depth near the focal plane by less than a pixel, and ground truth clamps it to
-/// 0.5 (SPEC §6), so real photographs have whole regions at exactly 0.5 px — the subject in
+/// 0.5 (DESIGN.md §6), so real photographs have whole regions at exactly 0.5 px — the subject in
 /// focus — which radii drawn uniformly from [0.5, 6] never give. Draws are uniform on
 /// [lo, 6] with lo ≤ 0.5 chosen so that a share `in_focus` of them lies below 0.5, then clamped:
 /// uniform maps are then in focus, piecewise maps have in-focus regions, and gradual maps run
-/// flat where they cross the focal plane. 0 gives the uniform [0.5, 6] draws (the same maps as
-/// before the option existed, draw for draw).
+/// flat where they cross the focal plane. 0 gives the uniform [0.5, 6] draws.
 pub fn random_map(kind: MapKind, size: usize, in_focus: f32, rng: &mut impl Rng) -> Plane {
     let (floor, hi) = (MIN_RADIUS as f32, MAX_RADIUS as f32);
     let p = in_focus.clamp(0.0, 0.9);

@@ -1,4 +1,4 @@
-//! Synthetic dataset generator (SPEC §6, paper §4.1): sharp grey crops (photographs screened
+//! Synthetic dataset generator (DESIGN.md §6, paper §4.1): sharp grey crops (photographs screened
 //! for sharpness, or procedural dead leaves), a ground-truth defocus map of one of three kinds,
 //! a per-pixel gather disk blur ([`crate::blur`]), optional white noise; written as a [`Dataset`] folder.
 //! Optionally a fourth kind, [`layered`]: two crops at two depths rendered with occlusion.

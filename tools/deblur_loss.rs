@@ -1,7 +1,7 @@
 //! Probe: where does deblurring with the full method's map lose against the true map? Over the
 //! first N images of a dataset with sharp references, the squared error of the deblurred image
 //! with our map minus that with the true map, per pixel class: in focus (true r < 1) by our
-//! radius there, and defocused (true r ≥ 1). Deblurring uses the SPEC's B (no map erosion).
+//! radius there, and defocused (true r ≥ 1). Deblurring uses DESIGN.md §7's plain B (no map erosion).
 //!
 //! `cargo run --release --example deblur_loss -- DATASET N [MODEL]` (default: the shipped full
 //! model).
@@ -15,7 +15,7 @@ fn main() {
         None => dme::rtf::Model::embedded(true).unwrap(),
     };
     let opts = EstimateOptions::default();
-    // The SPEC's B, with no map erosion: what the README's breakdown measured.
+    // DESIGN.md §7's plain B, with no map erosion: what the README's breakdown measured.
     let cfg = dme::apps::deblur::DeblurConfig {
         map_erosion: 0,
         in_focus_blur: 0.0,
