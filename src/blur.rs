@@ -27,15 +27,25 @@ pub const MAX_RADIUS: f64 = 6.0;
 
 /// Round a map value to the cached radius grid, clamped to [`MIN_RADIUS`, `MAX_RADIUS`].
 pub fn quantise_radius(r: f32) -> f64 {
-    let r = (r as f64).clamp(MIN_RADIUS, MAX_RADIUS);
+    quantise_radius_to(r, MAX_RADIUS)
+}
+
+/// Round a map value to the cached radius grid, clamped to [`MIN_RADIUS`, `max`].
+pub fn quantise_radius_to(r: f32, max: f64) -> f64 {
+    let r = (r as f64).clamp(MIN_RADIUS, max);
     (r / RADIUS_STEP).round() * RADIUS_STEP
 }
 
 /// `B x`: blur `image` with the per-pixel disk radius of `map` (same size; radii rounded to
 /// the grid of [`quantise_radius`]), mirror extension at the borders.
 pub fn gather_blur(image: &Plane, map: &Plane) -> Result<Plane> {
+    gather_blur_up_to(image, map, MAX_RADIUS)
+}
+
+/// [`gather_blur`] with radii up to `max` px (large-scale test sets).
+pub fn gather_blur_up_to(image: &Plane, map: &Plane, max: f64) -> Result<Plane> {
     check_map_size(map, image)?;
-    Ok(SpatialBlur::new(map)?.blur(image))
+    Ok(SpatialBlur::up_to(map, max)?.blur(image))
 }
 
 /// Refuse a map with a NaN or infinite radius, naming the first such pixel.
@@ -130,6 +140,11 @@ pub struct SpatialBlur {
 impl SpatialBlur {
     /// Build the operator of `map` (radius in pixels per pixel). Non-finite values are an error.
     pub fn new(map: &Plane) -> Result<SpatialBlur> {
+        Self::up_to(map, MAX_RADIUS)
+    }
+
+    /// [`SpatialBlur::new`] with radii clamped to `max` px instead of [`MAX_RADIUS`].
+    pub fn up_to(map: &Plane, max: f64) -> Result<SpatialBlur> {
         if map.is_empty() {
             return Err(DmeError::ImageSize {
                 width: map.width,
@@ -142,7 +157,7 @@ impl SpatialBlur {
         let steps: Vec<u16> = map
             .data
             .iter()
-            .map(|&r| (quantise_radius(r) / RADIUS_STEP).round() as u16)
+            .map(|&r| (quantise_radius_to(r, max) / RADIUS_STEP).round() as u16)
             .collect();
         let max_step = *steps.iter().max().unwrap() as usize;
         let mut slot = vec![u16::MAX; max_step + 1];

@@ -25,6 +25,7 @@ pub mod plane;
 pub mod preview;
 pub mod progress;
 pub mod psf;
+pub mod pyramid;
 pub mod rtf;
 pub mod simd;
 pub mod tiling;

@@ -102,17 +102,74 @@ pub struct EstimateOptions {
     /// How the photograph's file rounded its values (its tone curve and code step), for the
     /// camera noise model; `None` for floating-point data.
     pub quantisation: Option<likelihood::nlf::Quantisation>,
+    /// How far the scale pyramid reaches (radii beyond the estimators' 6 px) and how large a
+    /// working image it analyses.
+    pub pyramid: crate::pyramid::PyramidOptions,
 }
 
-/// Estimate the defocus map of a luminance image with `method`. `model` is required for the
-/// RTF methods (see [`crate::rtf::Model::embedded`] for the shipped ones). Photographs of
-/// more than [`tiling::TILE_ABOVE_PIXELS`] run the RTF and edge methods in overlapping tiles
-/// (bounded memory; see [`tiling`]); the ML methods stream by themselves and are never tiled.
+/// Estimate the defocus map of a luminance image with `method`: radii in its pixels, up to
+/// `options.pyramid.max_radius` (see [`crate::pyramid`]). `model` is required for the RTF
+/// methods (see [`crate::rtf::Model::embedded`] for the shipped ones).
 pub fn estimate(
     image: &Plane,
     method: Method,
     options: &EstimateOptions,
     model: Option<&crate::rtf::Model>,
+    timings: &mut Timings,
+) -> Result<Plane> {
+    let mut reports = Vec::new();
+    estimate_with_levels(image, method, options, model, timings, &mut reports)
+}
+
+/// [`estimate`], also reporting what every level of the pyramid did.
+pub fn estimate_with_levels(
+    image: &Plane,
+    method: Method,
+    options: &EstimateOptions,
+    model: Option<&crate::rtf::Model>,
+    timings: &mut Timings,
+    reports: &mut Vec<crate::pyramid::LevelReport>,
+) -> Result<Plane> {
+    let single = options
+        .pyramid
+        .work_pixels
+        .is_none_or(|px| image.len() as u64 <= px)
+        && options.pyramid.coarse_levels(image.width, image.height) == 0;
+    if single {
+        return estimate_level(image, method, options, model, None, timings);
+    }
+    crate::pyramid::estimate_pyramid(
+        image,
+        &options.pyramid,
+        |level, k, needed| {
+            // Averaging 2^k × 2^k pixels divides their rounding's variance by 4^k.
+            let quantisation = options.quantisation.clone().map(|mut q| {
+                q.weight /= (1u64 << (2 * k)) as f32;
+                q
+            });
+            let level_options = EstimateOptions {
+                quantisation,
+                ..options.clone()
+            };
+            let start = std::time::Instant::now();
+            let map = estimate_level(level, method, &level_options, model, needed, timings);
+            timings.add(&format!("pyramid level {k}"), start.elapsed());
+            map
+        },
+        reports,
+    )
+}
+
+/// One image (a level of the pyramid) at its own scale, radii 0.5–6 px. Photographs of more
+/// than [`tiling::TILE_ABOVE_PIXELS`] run the RTF and edge methods in overlapping tiles
+/// (bounded memory; see [`tiling`]), skipping tiles where `needed` marks no pixel; the ML
+/// methods stream by themselves and are never tiled.
+fn estimate_level(
+    image: &Plane,
+    method: Method,
+    options: &EstimateOptions,
+    model: Option<&crate::rtf::Model>,
+    needed: Option<&Plane>,
     timings: &mut Timings,
 ) -> Result<Plane> {
     let tiled =
@@ -143,15 +200,25 @@ pub fn estimate(
         }
         _ => None,
     };
-    tiling::estimate_tiled(image, tiling::TILE_CORE, tiling::TILE_MARGIN, |tile| {
-        estimate_whole(
-            tile,
-            method,
-            options,
-            tile_model.as_ref().or(model),
-            timings,
-        )
-    })
+    let tile_options = EstimateOptions {
+        likelihood: fixed_noise(&options.likelihood, timings),
+        ..options.clone()
+    };
+    tiling::estimate_tiled_where(
+        image,
+        tiling::TILE_CORE,
+        tiling::TILE_MARGIN,
+        |tile| needed.is_none_or(|n| tile.core_of(n).data.iter().any(|&v| v > 0.0)),
+        |tile| {
+            estimate_whole(
+                tile,
+                method,
+                &tile_options,
+                tile_model.as_ref().or(model),
+                timings,
+            )
+        },
+    )
 }
 
 /// [`estimate`] on the whole image at once.

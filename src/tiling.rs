@@ -46,6 +46,11 @@ impl Tile {
         plane.crop(self.outer_x, self.outer_y, self.outer_w, self.outer_h)
     }
 
+    /// The tile's core of a whole-image plane.
+    pub fn core_of(&self, plane: &Plane) -> Plane {
+        plane.crop(self.core_x, self.core_y, self.core_w, self.core_h)
+    }
+
     /// Copy the core of `result` (a plane of the outer rectangle's size) into `whole`.
     pub fn paste_core(&self, result: &Plane, whole: &mut Plane) {
         let inner = result.crop(
@@ -84,6 +89,26 @@ pub fn tiles(width: usize, height: usize, core: usize, margin: usize) -> Vec<Til
         }
     }
     out
+}
+
+/// [`estimate_tiled`] on the tiles `wanted` accepts; the cores of the others are left at the
+/// map's lowest radius (their values are not used).
+pub fn estimate_tiled_where<E>(
+    image: &Plane,
+    core: usize,
+    margin: usize,
+    wanted: impl Fn(&Tile) -> bool,
+    mut estimate: impl FnMut(&Plane) -> Result<Plane, E>,
+) -> Result<Plane, E> {
+    let mut map = Plane::filled(image.width, image.height, crate::imageio::MIN_MAP_RADIUS);
+    for t in tiles(image.width, image.height, core, margin) {
+        if !wanted(&t) {
+            continue;
+        }
+        let tile_map = estimate(&t.outer_of(image))?;
+        t.paste_core(&tile_map, &mut map);
+    }
+    Ok(map)
 }
 
 /// Run `estimate` on every tile of `image` in turn (each estimate is parallel inside; tiles in

@@ -9,6 +9,7 @@ mod estimate;
 mod eval_apps;
 mod hostile;
 mod mutation;
+mod pyramid;
 mod realistic;
 mod realistic_cli;
 mod rtf_model;

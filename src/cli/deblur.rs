@@ -68,6 +68,8 @@ pub struct MapSource {
     model: Option<PathBuf>,
     #[command(flatten)]
     pub read: super::ReadArgs,
+    #[command(flatten)]
+    pub pyramid: super::PyramidArgs,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -169,6 +171,7 @@ impl MapSource {
         let luminance = self.read.luminance(image);
         let options = EstimateOptions {
             quantisation: image.quantisation(&self.read.input_transfer),
+            pyramid: self.pyramid.options(),
             ..EstimateOptions::default()
         };
         let map = dme::estimate(&luminance, method, &options, model.as_ref(), timings)

@@ -68,11 +68,16 @@ pub struct Args {
     #[command(flatten)]
     likelihood: super::LikelihoodArgs,
     #[command(flatten)]
+    pyramid: super::PyramidArgs,
+    #[command(flatten)]
     read: super::ReadArgs,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let options = args.likelihood.options();
+    let options = EstimateOptions {
+        pyramid: args.pyramid.options(),
+        ..args.likelihood.options()
+    };
     let method = args.method.unwrap_or_else(default_method);
     let batch =
         args.inputs.len() > 1 || args.output.is_dir() || args.inputs.iter().any(|p| p.is_dir());
@@ -269,6 +274,25 @@ pub fn load_model(method: Method, path: Option<&Path>) -> anyhow::Result<Option<
     Ok(Some(model))
 }
 
+/// What the map's metadata records of how it was estimated beyond the method.
+fn details(
+    options: &EstimateOptions,
+    levels: &[dme::pyramid::LevelReport],
+) -> serde_json::Map<String, serde_json::Value> {
+    let mut d = serde_json::Map::new();
+    d.insert("max_radius".into(), options.pyramid.max_radius.into());
+    if let Some(px) = options.pyramid.work_pixels {
+        d.insert("work_pixels".into(), px.into());
+    }
+    if !levels.is_empty() {
+        d.insert(
+            "pyramid".into(),
+            serde_json::to_value(levels).unwrap_or_default(),
+        );
+    }
+    d
+}
+
 impl RunContext<'_> {
     fn estimate_one(&self, job: &Job, preview: Option<&Path>) -> anyhow::Result<()> {
         let args = self.args;
@@ -280,8 +304,16 @@ impl RunContext<'_> {
             quantisation: photo.quantisation(&args.read.input_transfer),
             ..self.options.clone()
         };
-        let map = dme::estimate(&image, self.method, &options, self.model, &mut timings)
-            .with_context(|| format!("{}", job.input.display()))?;
+        let mut levels = Vec::new();
+        let map = dme::pipeline::estimate_with_levels(
+            &image,
+            self.method,
+            &options,
+            self.model,
+            &mut timings,
+            &mut levels,
+        )
+        .with_context(|| format!("{}", job.input.display()))?;
         if let Some(dir) = job.output.parent() {
             if !dir.as_os_str().is_empty() && !dir.is_dir() {
                 std::fs::create_dir_all(dir).with_context(|| {
@@ -306,7 +338,7 @@ impl RunContext<'_> {
             source: Some(job.input.display().to_string()),
             width: map.width,
             height: map.height,
-            details: Default::default(),
+            details: details(&options, &levels),
         };
         timings.time("write", || {
             dme::imageio::write_map_with(&job.output, &map, &meta)

@@ -48,6 +48,8 @@ pub struct Args {
     model_full: Option<PathBuf>,
     #[command(flatten)]
     likelihood: super::LikelihoodArgs,
+    #[command(flatten)]
+    pyramid: super::PyramidArgs,
     /// Evaluate on the realistic set (the bundled one, built and cached on first use, or
     /// --dataset): both its clean and noisy versions unless --clean or --noisy.
     #[arg(long)]
@@ -121,7 +123,10 @@ fn parse_method_list(s: &str) -> Result<MethodList, String> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let options = args.likelihood.options();
+    let options = EstimateOptions {
+        pyramid: args.pyramid.options(),
+        ..args.likelihood.options()
+    };
     // Everything that can be refused is refused before the realistic set is built.
     if args.deblur {
         super::deblur::check_deblur_flags(&deblur_config(&args), "deblur-")?;

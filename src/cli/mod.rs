@@ -192,6 +192,47 @@ fn parse_noise_sigma(s: &str) -> Result<f32, String> {
     Ok(v)
 }
 
+/// How far the scale pyramid reaches (`estimate`, `eval`, `deblur`, `detect`).
+#[derive(clap::Args, Clone)]
+pub struct PyramidArgs {
+    /// Largest blur radius to read, px of the photograph: the photograph is also analysed
+    /// halved, quartered, … until the coarsest level reads it (6 keeps one level, 6-256).
+    #[arg(long, value_name = "PX", default_value_t = 48.0, value_parser = parse_max_radius)]
+    max_radius: f32,
+    /// Largest working size analysed, in megapixels: a larger photograph is reduced to it and
+    /// its map brought back to full size, following the photograph's edges.
+    #[arg(long, value_name = "MP", value_parser = parse_work_size)]
+    work_size: Option<f64>,
+}
+
+fn parse_max_radius(s: &str) -> Result<f32, String> {
+    let v: f32 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if !(6.0..=dme::imageio::MAX_MAP_RADIUS).contains(&v) {
+        return Err(format!(
+            "{v} px is outside 6-{} px",
+            dme::imageio::MAX_MAP_RADIUS
+        ));
+    }
+    Ok(v)
+}
+
+fn parse_work_size(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if !(0.01..=10_000.0).contains(&v) {
+        return Err(format!("{v} MP is outside 0.01-10000"));
+    }
+    Ok(v)
+}
+
+impl PyramidArgs {
+    pub fn options(&self) -> dme::pyramid::PyramidOptions {
+        dme::pyramid::PyramidOptions {
+            max_radius: self.max_radius,
+            work_pixels: self.work_size.map(|mp| (mp * 1e6) as u64),
+        }
+    }
+}
+
 impl LikelihoodArgs {
     pub fn options(&self) -> dme::EstimateOptions {
         dme::EstimateOptions {

@@ -34,6 +34,11 @@ pub struct Args {
     /// Side of the square images, in pixels (16-4096).
     #[arg(long, default_value_t = 239)]
     size: usize,
+    /// The same scenes S times larger (1-8): images of size·S pixels and radii 0.5·S to 6·S px,
+    /// for testing large blur (procedural sources render the same scene; photographs give
+    /// crops S times larger, so they must be that large).
+    #[arg(long, value_name = "S", default_value_t = 1)]
+    scale: usize,
     /// Fraction of the images in the test split (stratified by map kind).
     #[arg(long, default_value_t = 0.2)]
     test_fraction: f64,
@@ -82,7 +87,8 @@ pub struct Args {
     sources: Option<PathBuf>,
     /// Write the realistic set (light-field / RGB-D defocus, clean and noisy) instead.
     #[arg(long, conflicts_with_all = [
-        "count", "size", "test_fraction", "train", "test", "noise", "in_focus", "layered", "sources",
+        "count", "size", "scale", "test_fraction", "train", "test", "noise", "in_focus", "layered",
+        "sources",
         "camera",
     ])]
     realistic: bool,
@@ -158,6 +164,7 @@ fn run_into(args: &Args, dir: &std::path::Path) -> anyhow::Result<()> {
         count,
         test_count,
         size: args.size,
+        scale: args.scale,
         noise_sigma: args.noise,
         in_focus: args.in_focus,
         layered: args.layered,

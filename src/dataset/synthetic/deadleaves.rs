@@ -51,7 +51,19 @@ struct Disc {
 
 /// A `size × size` dead-leaves image with values in [0, 1].
 pub fn dead_leaves(size: usize, cfg: &DeadLeavesConfig, rng: &mut impl Rng) -> Plane {
-    let ss = cfg.supersample.max(1);
+    dead_leaves_scaled(size, 1, cfg, rng)
+}
+
+/// The same scene as [`dead_leaves`] of `size` (the same draws), rendered `scale` times
+/// larger: `size·scale` pixels a side, every disc and texture period `scale` times larger.
+pub fn dead_leaves_scaled(
+    size: usize,
+    scale: usize,
+    cfg: &DeadLeavesConfig,
+    rng: &mut impl Rng,
+) -> Plane {
+    let ss = cfg.supersample.max(1) * scale.max(1);
+    let out = size * scale.max(1);
     let big = size * ss;
     let s = size as f32;
     let count =
@@ -76,11 +88,14 @@ pub fn dead_leaves(size: usize, cfg: &DeadLeavesConfig, rng: &mut impl Rng) -> P
         paint(&mut canvas, big, ss, &d);
     }
     // Box-average the supersampled canvas down to the output grid.
-    let norm = 1.0 / (ss * ss) as f32;
-    Plane::from_fn(size, size, |x, y| {
+    // The output grid is `scale` times finer than the scene's: each output pixel averages
+    // ss/scale canvas samples per axis.
+    let per = ss / scale.max(1);
+    let norm = 1.0 / (per * per) as f32;
+    Plane::from_fn(out, out, |x, y| {
         let mut acc = 0f32;
-        for sy in 0..ss {
-            let row = &canvas[(y * ss + sy) * big + x * ss..][..ss];
+        for sy in 0..per {
+            let row = &canvas[(y * per + sy) * big + x * per..][..per];
             acc += row.iter().sum::<f32>();
         }
         (acc * norm).clamp(0.0, 1.0)

@@ -23,14 +23,14 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::blur::{gather_blur, MAX_RADIUS, MIN_RADIUS, RADIUS_STEP};
+use crate::blur::{gather_blur_up_to, quantise_radius_to, MAX_RADIUS, MIN_RADIUS, RADIUS_STEP};
 use crate::dataset::camera::{develop, Camera, CameraOptions};
 use crate::dataset::manifest::{Dataset, Entry, Manifest, MANIFEST_VERSION};
 use crate::error::{DmeError, Result};
 use crate::imageio::transfer::{linear_to_srgb, srgb_to_linear};
 use crate::plane::Plane;
 
-pub use deadleaves::{dead_leaves, DeadLeavesConfig};
+pub use deadleaves::{dead_leaves, dead_leaves_scaled, DeadLeavesConfig};
 pub use maps::{random_map, MapKind};
 pub use sources::{sharpness, ScreenConfig, SharpSources};
 
@@ -67,8 +67,11 @@ pub struct SynthOptions {
     pub count: usize,
     /// How many of them form the test split (paper: 25); the rest are "train".
     pub test_count: usize,
-    /// Side of the square images (paper: 239).
+    /// Side of the square images (paper: 239), before `scale`.
     pub size: usize,
+    /// The same scenes `scale` times larger (1–8): images of `size·scale` pixels, radii
+    /// `scale` times larger (0.5·scale … 6·scale px); for testing the scale pyramid.
+    pub scale: usize,
     /// σ of the added white noise on [0, 1] intensities (0 = none).
     pub noise_sigma: f32,
     /// Share of the radius draws inside the depth of field, clamped to 0.5 px (see
@@ -92,6 +95,7 @@ impl Default for SynthOptions {
             count: 125,
             test_count: 25,
             size: 239,
+            scale: 1,
             noise_sigma: 0.0,
             in_focus: 0.0,
             layered: false,
@@ -195,15 +199,18 @@ pub fn make_sample(
     } else {
         opts.size
     };
+    let scale = opts.scale.max(1);
     let source = |rng: &mut ChaCha8Rng| -> Result<(Plane, String)> {
         let (crop, origin) = match sources {
             Some(src) => {
-                let (crop, path, (x, y)) = src.random_crop(side, &opts.screen, rng)?;
+                // Photographs at their own resolution: a crop `scale` times larger (an
+                // upsampled photograph would be soft).
+                let (crop, path, (x, y)) = src.random_crop(side * scale, &opts.screen, rng)?;
                 let rel = path.strip_prefix(&src.dir).unwrap_or(path);
                 (crop, format!("{}@{x},{y}", rel.display()))
             }
             None => (
-                dead_leaves(side, &opts.dead_leaves, rng),
+                dead_leaves_scaled(side, scale, &opts.dead_leaves, rng),
                 "dead-leaves".to_string(),
             ),
         };
@@ -226,8 +233,14 @@ pub fn make_sample(
         layered::render(&scene, opts.size)?
     } else {
         let truth = random_map(kind, opts.size, opts.in_focus, &mut rng);
+        let truth = if scale > 1 {
+            let big = crate::pyramid::resample(&truth, opts.size * scale, opts.size * scale);
+            big.map(|r| quantise_radius_to(r * scale as f32, MAX_RADIUS * scale as f64) as f32)
+        } else {
+            truth
+        };
         let sharp = to_light(sharp);
-        let blurred = gather_blur(&sharp, &truth)?;
+        let blurred = gather_blur_up_to(&sharp, &truth, MAX_RADIUS * scale as f64)?;
         (sharp, blurred, truth)
     };
     if linear {
@@ -313,6 +326,23 @@ fn validate(opts: &SynthOptions) -> Result<()> {
             ));
         }
         c.validate()?;
+    }
+    if !(1..=8).contains(&opts.scale) {
+        return Err(DmeError::Config(format!(
+            "scale {} is outside 1-8",
+            opts.scale
+        )));
+    }
+    if opts.scale > 1 && opts.layered {
+        return Err(DmeError::Config(
+            "the layered kind is not made at a scale: leave out --layered or --scale".into(),
+        ));
+    }
+    if opts.size * opts.scale > MAX_SIZE {
+        return Err(DmeError::Config(format!(
+            "image size {}×{} is above {MAX_SIZE} pixels",
+            opts.size, opts.scale
+        )));
     }
     if !(0.0..=0.5).contains(&opts.in_focus) {
         return Err(DmeError::Config(format!(
@@ -414,13 +444,14 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
             "count": opts.count,
             "test_count": opts.test_count,
             "size": opts.size,
+            "scale": opts.scale,
             "noise_sigma": tidy(opts.noise_sigma),
             "in_focus": tidy(opts.in_focus),
             "layered": opts.layered,
             "sources": source_name,
             "sources_too_small": sources.as_ref().map(|s| s.too_small),
             "r_min": tidy(MIN_RADIUS as f32),
-            "r_max": tidy(MAX_RADIUS as f32),
+            "r_max": tidy(MAX_RADIUS as f32 * opts.scale as f32),
             "radius_quantum": tidy(RADIUS_STEP as f32),
             "blur": match opts.blur_space {
                 BlurSpace::Linear => "per-pixel gather disk (fspecial-equivalent), mirror padding, on linear light (sRGB-decoded sources), then developed by a camera",
@@ -449,6 +480,7 @@ pub(crate) use crate::progress::progress_bar;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::blur::gather_blur;
     use rand::Rng;
 
     #[test]

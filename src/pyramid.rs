@@ -1,0 +1,373 @@
+//! Photographs of any size and any blur: a scale pyramid (docs/DESIGN.md §9).
+//!
+//! The estimators read radii of 0.5–6 px. A photograph halved k times reads, at its own scale,
+//! radii 2^k times smaller, so level k covers 0.5·2^k … 6·2^k px of the original. Levels are
+//! made by averaging 2×2 pixels (in linear light: what a sensor with pixels twice as large
+//! would record), down to the level that covers `max_radius`.
+//!
+//! Fusion, coarse to fine, one rule for every method: start from the coarsest level's map;
+//! at each finer level k, where the map so far reads at most [`HANDOFF`].0 px at level k's
+//! scale, take level k's reading; where it reads at least [`HANDOFF`].1 px, keep the coarser
+//! one (a level reads radii near the top of its range too small, and cannot read beyond it);
+//! in between, blend linearly. A finer level is computed only where the map so far asks for
+//! it (whole tiles are skipped where no pixel does), so large defocused regions cost only
+//! the coarse levels.
+//!
+//! `work_pixels` caps the finest resolution analysed: a larger photograph is first reduced to
+//! it (area averaging), and the map is brought back to the photograph's size, the radii scaled
+//! by the same factor, by bilinear interpolation refined with a guided filter on the
+//! photograph (so the map's edges follow the image's).
+
+use crate::error::Result;
+use crate::plane::Plane;
+
+/// Level-k radii (in level-k pixels) below which level k's reading is taken, and above which
+/// the coarser one is kept.
+pub const HANDOFF: (f32, f32) = (3.0, 4.5);
+/// The top of every level's range, in its own pixels.
+pub const LEVEL_MAX_RADIUS: f32 = 6.0;
+/// Smallest side of a level: below it the likelihood's window would see mostly padding.
+pub const MIN_LEVEL_SIDE: usize = 64;
+
+/// How far the pyramid reaches and how much of the photograph it analyses.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PyramidOptions {
+    /// Largest radius to read, px of the photograph: sets the number of levels.
+    pub max_radius: f32,
+    /// Largest working size in pixels (`None`: the photograph's own).
+    pub work_pixels: Option<u64>,
+}
+
+impl Default for PyramidOptions {
+    fn default() -> Self {
+        PyramidOptions {
+            max_radius: 48.0,
+            work_pixels: None,
+        }
+    }
+}
+
+impl PyramidOptions {
+    /// Levels above the finest that reach `max_radius` for a `width × height` working image
+    /// (fewer when the image is too small to halve that often).
+    pub fn coarse_levels(&self, width: usize, height: usize) -> usize {
+        let wanted = (self.max_radius / LEVEL_MAX_RADIUS).max(1.0).log2().ceil() as usize;
+        let mut levels = 0;
+        let (mut w, mut h) = (width, height);
+        while levels < wanted && w.div_ceil(2) >= MIN_LEVEL_SIDE && h.div_ceil(2) >= MIN_LEVEL_SIDE
+        {
+            w = w.div_ceil(2);
+            h = h.div_ceil(2);
+            levels += 1;
+        }
+        levels
+    }
+}
+
+/// What one level of the pyramid did, for `--timings` and the map's metadata.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct LevelReport {
+    pub level: usize,
+    pub width: usize,
+    pub height: usize,
+    /// Share of the level's pixels whose reading the fusion asked for.
+    pub needed: f64,
+}
+
+/// The mean of every 2×2 block (a last odd row or column averages with itself).
+pub fn downscale_half(p: &Plane) -> Plane {
+    let (w, h) = (p.width.div_ceil(2), p.height.div_ceil(2));
+    Plane::from_fn(w, h, |x, y| {
+        let (x0, y0) = (2 * x, 2 * y);
+        let (x1, y1) = ((x0 + 1).min(p.width - 1), (y0 + 1).min(p.height - 1));
+        0.25 * (p.get(x0, y0) + p.get(x1, y0) + p.get(x0, y1) + p.get(x1, y1))
+    })
+}
+
+/// Bilinear resampling to `width × height`, pixel centres aligned (edges clamped).
+pub fn resample(p: &Plane, width: usize, height: usize) -> Plane {
+    let (sx, sy) = (
+        p.width as f32 / width as f32,
+        p.height as f32 / height as f32,
+    );
+    let mut out = Plane::new(width, height);
+    for y in 0..height {
+        let fy = ((y as f32 + 0.5) * sy - 0.5).clamp(0.0, (p.height - 1) as f32);
+        let (y0, ty) = (fy.floor() as usize, fy - fy.floor());
+        let y1 = (y0 + 1).min(p.height - 1);
+        let (r0, r1) = (p.row(y0), p.row(y1));
+        let row = out.row_mut(y);
+        for (x, v) in row.iter_mut().enumerate() {
+            let fx = ((x as f32 + 0.5) * sx - 0.5).clamp(0.0, (p.width - 1) as f32);
+            let (x0, tx) = (fx.floor() as usize, fx - fx.floor());
+            let x1 = (x0 + 1).min(p.width - 1);
+            let top = r0[x0] + tx * (r0[x1] - r0[x0]);
+            let bottom = r1[x0] + tx * (r1[x1] - r1[x0]);
+            *v = top + ty * (bottom - top);
+        }
+    }
+    out
+}
+
+/// Area-average `p` down to at most `pixels` (halving while it can, then bilinear from at
+/// most twice the target, which then averages at most 2×2).
+pub fn reduce_to(p: &Plane, pixels: u64) -> Plane {
+    let mut cur = p.clone();
+    while (cur.len() as u64) > 4 * pixels {
+        cur = downscale_half(&cur);
+    }
+    if cur.len() as u64 <= pixels {
+        return cur;
+    }
+    let s = (pixels as f64 / cur.len() as f64).sqrt();
+    let (w, h) = (
+        ((cur.width as f64 * s).floor() as usize).max(1),
+        ((cur.height as f64 * s).floor() as usize).max(1),
+    );
+    // Smooth by the half-pixel the resampling skips, then sample.
+    resample(&box_blur(&cur, 1), w, h)
+}
+
+/// Mean over a (2r+1)² box, edges clamped; by running sums, O(1) per pixel.
+fn box_blur(p: &Plane, r: usize) -> Plane {
+    let pass = |src: &Plane, horizontal: bool| {
+        let (w, h) = (src.width, src.height);
+        let (n, lines) = if horizontal { (w, h) } else { (h, w) };
+        let mut out = Plane::new(w, h);
+        let get = |line: usize, i: isize| {
+            let i = i.clamp(0, n as isize - 1) as usize;
+            if horizontal {
+                src.get(i, line)
+            } else {
+                src.get(line, i)
+            }
+        };
+        for line in 0..lines {
+            let mut sum: f64 = (-(r as isize)..=r as isize)
+                .map(|i| get(line, i) as f64)
+                .sum();
+            for i in 0..n {
+                let v = (sum / (2 * r + 1) as f64) as f32;
+                if horizontal {
+                    out.set(i, line, v);
+                } else {
+                    out.set(line, i, v);
+                }
+                sum += get(line, i as isize + r as isize + 1) as f64
+                    - get(line, i as isize - r as isize) as f64;
+            }
+        }
+        out
+    };
+    pass(&pass(p, true), false)
+}
+
+/// He et al.'s guided filter of `src` by `guide` (same size): the output is locally an affine
+/// function of the guide, so it takes the guide's edges.
+pub fn guided_filter(guide: &Plane, src: &Plane, r: usize, eps: f32) -> Plane {
+    let mean_i = box_blur(guide, r);
+    let mean_p = box_blur(src, r);
+    let ip = Plane::from_vec(
+        guide.width,
+        guide.height,
+        guide
+            .data
+            .iter()
+            .zip(&src.data)
+            .map(|(a, b)| a * b)
+            .collect(),
+    );
+    let ii = guide.map(|v| v * v);
+    let mean_ip = box_blur(&ip, r);
+    let mean_ii = box_blur(&ii, r);
+    let n = guide.len();
+    let mut a = Plane::new(guide.width, guide.height);
+    let mut b = Plane::new(guide.width, guide.height);
+    for k in 0..n {
+        let cov = mean_ip.data[k] - mean_i.data[k] * mean_p.data[k];
+        let var = mean_ii.data[k] - mean_i.data[k] * mean_i.data[k];
+        a.data[k] = cov / (var + eps);
+        b.data[k] = mean_p.data[k] - a.data[k] * mean_i.data[k];
+    }
+    let (ma, mb) = (box_blur(&a, r), box_blur(&b, r));
+    Plane::from_vec(
+        guide.width,
+        guide.height,
+        (0..n)
+            .map(|k| ma.data[k] * guide.data[k] + mb.data[k])
+            .collect(),
+    )
+}
+
+/// The weight of the finer level's reading where the coarser map reads `coarse` (level-k px).
+pub fn fine_weight(coarse: f32) -> f32 {
+    let (lo, hi) = HANDOFF;
+    ((hi - coarse) / (hi - lo)).clamp(0.0, 1.0)
+}
+
+/// Estimate over the pyramid of `image`: `estimate_level(level_image, level, needed)` reads
+/// one level (radii in that level's pixels), where `needed` (when given) marks the pixels
+/// whose reading the fusion will use, so that tiles with none may be skipped (their values
+/// are then ignored). Returns the map at `image`'s size, radii in its pixels.
+pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
+    image: &Plane,
+    options: &PyramidOptions,
+    mut estimate_level: impl FnMut(&Plane, usize, Option<&Plane>) -> std::result::Result<Plane, E>,
+    reports: &mut Vec<LevelReport>,
+) -> std::result::Result<Plane, E> {
+    let work = match options.work_pixels {
+        Some(px) if image.len() as u64 > px => reduce_to(image, px),
+        _ => image.clone(),
+    };
+    let coarse = options.coarse_levels(work.width, work.height);
+    let mut levels = vec![work];
+    for _ in 0..coarse {
+        let next = downscale_half(levels.last().expect("level 0"));
+        levels.push(next);
+    }
+    // Coarsest level first, whole.
+    let top = levels.len() - 1;
+    let mut fused = estimate_level(&levels[top], top, None)?;
+    reports.push(LevelReport {
+        level: top,
+        width: levels[top].width,
+        height: levels[top].height,
+        needed: 1.0,
+    });
+    for k in (0..top).rev() {
+        let level = &levels[k];
+        // The map so far, at level k's size and in its pixels.
+        let coarse_map = resample(&fused, level.width, level.height).map(|r| 2.0 * r);
+        let needed = coarse_map.map(|r| if fine_weight(r) > 0.0 { 1.0 } else { 0.0 });
+        let share = needed.data.iter().filter(|&&v| v > 0.0).count() as f64 / needed.len() as f64;
+        reports.push(LevelReport {
+            level: k,
+            width: level.width,
+            height: level.height,
+            needed: share,
+        });
+        if share == 0.0 {
+            fused = coarse_map;
+            continue;
+        }
+        let fine = estimate_level(level, k, Some(&needed))?;
+        fused = Plane::from_vec(
+            level.width,
+            level.height,
+            coarse_map
+                .data
+                .iter()
+                .zip(&fine.data)
+                .map(|(&c, &f)| {
+                    let w = fine_weight(c);
+                    if w == 0.0 {
+                        c
+                    } else {
+                        w * f + (1.0 - w) * c
+                    }
+                })
+                .collect(),
+        );
+    }
+    if (fused.width, fused.height) == (image.width, image.height) {
+        return Ok(fused);
+    }
+    // Back to the photograph's size: radii scale with it, edges follow the photograph.
+    let scale = image.width as f32 / fused.width as f32;
+    let up = resample(&fused, image.width, image.height).map(|r| r * scale);
+    let r = (2.0 * scale).ceil() as usize;
+    let refined = guided_filter(image, &up, r.max(1), 1e-4);
+    Ok(refined.map(|v| v.max(crate::imageio::MIN_MAP_RADIUS)))
+}
+
+/// The pyramid's map without a need mask (for tests and callers that read every level).
+pub fn estimate_pyramid_simple(
+    image: &Plane,
+    options: &PyramidOptions,
+    estimate_level: impl FnMut(&Plane, usize, Option<&Plane>) -> Result<Plane>,
+) -> Result<Plane> {
+    let mut reports = Vec::new();
+    estimate_pyramid(image, options, estimate_level, &mut reports)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn levels_reach_the_largest_radius_while_the_image_allows() {
+        let o = PyramidOptions::default();
+        assert_eq!(o.coarse_levels(4000, 3000), 3);
+        assert_eq!(o.coarse_levels(360, 360), 2);
+        assert_eq!(o.coarse_levels(100, 100), 0);
+        let o = PyramidOptions {
+            max_radius: 6.0,
+            ..o
+        };
+        assert_eq!(o.coarse_levels(4000, 3000), 0);
+    }
+
+    #[test]
+    fn halving_averages_and_resampling_is_exact_on_ramps() {
+        let p = Plane::from_fn(8, 6, |x, y| (x + 10 * y) as f32);
+        let h = downscale_half(&p);
+        assert_eq!((h.width, h.height), (4, 3));
+        assert!((h.get(1, 1) - (2.5 + 25.0)).abs() < 1e-5);
+        let ramp = Plane::from_fn(16, 16, |x, _| x as f32);
+        let up = resample(&ramp, 32, 32);
+        // Interior samples of a ramp are linear in the new pixel centres.
+        assert!((up.get(10, 3) - ((10.0 + 0.5) / 2.0 - 0.5)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn fusion_takes_the_coarse_level_for_large_radii_and_the_fine_for_small() {
+        // A fake estimator: it reads the true radius (level-k px) but saturates at the top of
+        // its range, as the real ones do.
+        let truth_full = |x: usize| if x < 128 { 1.0f32 } else { 20.0 };
+        let image = Plane::new(256, 256);
+        let options = PyramidOptions::default();
+        let map = estimate_pyramid_simple(&image, &options, |level, k, _| {
+            let s = (1usize << k) as f32;
+            Ok(Plane::from_fn(level.width, level.height, |x, _| {
+                (truth_full(x << k) / s).clamp(0.5, LEVEL_MAX_RADIUS)
+            }))
+        })
+        .unwrap();
+        assert_eq!((map.width, map.height), (256, 256));
+        assert!((map.get(20, 20) - 1.0).abs() < 1e-4, "{}", map.get(20, 20));
+        assert!(
+            (map.get(230, 20) - 20.0).abs() < 0.5,
+            "{}",
+            map.get(230, 20)
+        );
+    }
+
+    #[test]
+    fn a_work_size_cap_returns_the_map_at_the_input_size() {
+        let image = Plane::from_fn(300, 200, |x, y| ((x / 20 + y / 20) % 2) as f32);
+        let options = PyramidOptions {
+            max_radius: 6.0,
+            work_pixels: Some(150 * 100),
+        };
+        let map = estimate_pyramid_simple(&image, &options, |level, _, _| {
+            assert_eq!((level.width, level.height), (150, 100));
+            Ok(Plane::filled(level.width, level.height, 2.0))
+        })
+        .unwrap();
+        assert_eq!((map.width, map.height), (300, 200));
+        // A level-0 radius of 2 at half size is 4 px of the photograph.
+        assert!(map.data.iter().all(|&r| (r - 4.0).abs() < 1e-3));
+    }
+
+    #[test]
+    fn guided_filter_keeps_a_constant_and_follows_edges() {
+        let guide = Plane::from_fn(64, 64, |x, _| if x < 32 { 0.0 } else { 1.0 });
+        let flat = Plane::filled(64, 64, 3.0);
+        let out = guided_filter(&guide, &flat, 4, 1e-4);
+        assert!(out.data.iter().all(|v| (v - 3.0).abs() < 1e-3));
+        // A blurry step in the source becomes sharp along the guide's edge.
+        let soft = Plane::from_fn(64, 64, |x, _| 1.0 + (x as f32 - 28.0).clamp(0.0, 8.0) / 8.0);
+        let out = guided_filter(&guide, &soft, 4, 1e-4);
+        assert!(out.get(30, 10) < out.get(34, 10));
+    }
+}
