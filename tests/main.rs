@@ -8,6 +8,7 @@ mod edge;
 mod estimate;
 mod eval_apps;
 mod hostile;
+mod magnify;
 mod mutation;
 mod pyramid;
 mod realistic;

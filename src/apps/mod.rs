@@ -1,11 +1,13 @@
 //! Applications of a defocus map (paper §5): non-blind spatially varying deblurring
-//! ([`deblur`], over the blur operator of [`crate::blur`]) and defocus blur detection ([`detect`]),
+//! ([`deblur`], over the blur operator of [`crate::blur`]), defocus blur detection ([`detect`]),
+//! blur magnification ([`magnify`]),
 //! their metrics ([`metrics`]), dataset evaluation ([`evaluation`], Tables 9–12) and the
 //! precision–recall figure ([`plot`]).
 
 pub mod deblur;
 pub mod detect;
 pub mod evaluation;
+pub mod magnify;
 pub mod metrics;
 pub mod plot;
 
@@ -16,4 +18,5 @@ pub use evaluation::{
     deblur_evaluation, detect_evaluation, DeblurEvalOptions, DeblurReport, DetectEvalOptions,
     DetectReport, TruthMasks,
 };
+pub use magnify::{magnify_image, magnify_planes, MagnifyConfig};
 pub use plot::write_pr_plot;

@@ -51,7 +51,7 @@ pub struct Args {
 }
 
 /// The photograph, and where its map comes from: `--map`, or an estimate (shared with
-/// `dme detect`).
+/// `dme detect` and `dme magnify`).
 #[derive(clap::Args)]
 pub struct MapSource {
     /// Input photograph: PNG, JPEG or TIFF; 8/16-bit; grey, RGB or RGBA.

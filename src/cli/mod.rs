@@ -5,6 +5,7 @@ mod detect;
 mod estimate;
 mod eval;
 mod info;
+mod magnify;
 mod synth;
 mod train;
 
@@ -36,6 +37,8 @@ enum Command {
     Deblur(deblur::Args),
     /// Detect out-of-focus regions from a defocus map.
     Detect(detect::Args),
+    /// Magnify the defocus blur of a photograph.
+    Magnify(magnify::Args),
     /// Show what a map file holds: size, units, how it was made, its values.
     Info(info::Args),
 }
@@ -61,6 +64,7 @@ pub fn main() -> ExitCode {
         Command::Eval(a) => eval::run(a),
         Command::Deblur(a) => deblur::run(a),
         Command::Detect(a) => detect::run(a),
+        Command::Magnify(a) => magnify::run(a),
         Command::Info(a) => info::run(a),
     };
     match result {
@@ -94,7 +98,7 @@ pub fn parse_methods(s: &str) -> Result<Vec<dme::Method>, String> {
         .collect()
 }
 
-/// Limits of what reading a photograph may cost (`estimate`, `deblur`, `detect`).
+/// Limits of what reading a photograph may cost (`estimate`, `deblur`, `detect`, `magnify`).
 #[derive(clap::Args, Clone)]
 pub struct ReadArgs {
     /// Largest photograph accepted, in megapixels (checked from the file's header).
@@ -192,7 +196,7 @@ fn parse_noise_sigma(s: &str) -> Result<f32, String> {
     Ok(v)
 }
 
-/// How far the scale pyramid reaches (`estimate`, `eval`, `deblur`, `detect`).
+/// How far the scale pyramid reaches (`estimate`, `eval`, `deblur`, `detect`, `magnify`).
 #[derive(clap::Args, Clone)]
 pub struct PyramidArgs {
     /// Largest blur radius to read, px of the photograph: the photograph is also analysed
