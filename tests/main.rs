@@ -7,6 +7,7 @@ mod batch;
 mod edge;
 mod estimate;
 mod eval_apps;
+mod golden;
 mod hostile;
 mod magnify;
 mod mutation;
