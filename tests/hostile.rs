@@ -980,6 +980,38 @@ const MESSAGES: &[Case] = &[
         "deblur photo.png --map map.exr -o out.png --erosion 21",
         &["--erosion", "[0, 20]"],
     ),
+    refused("magnify photo.png -o photo.png", &["overwrite"]),
+    refused(
+        "magnify photo.png --map map16.png -o map16.png",
+        &["overwrite", "map"],
+    ),
+    refused("magnify huge.png -o out.png", &["900 MP"]),
+    refused("magnify photo.png --map wrong.exr -o out.png", &["32×32"]),
+    refused(
+        "magnify photo.png --map nan.exr -o out.png",
+        &["nan.exr", "not a radius"],
+    ),
+    refused(
+        "magnify photo.png --map big.exr -o out.png",
+        &["not a radius"],
+    ),
+    refused(
+        "magnify photo.png --map map.exr -o out.png --factor=nan",
+        &["--factor"],
+    ),
+    refused(
+        "magnify photo.png --map map.exr -o out.png --factor 100",
+        &["--factor", "[1, 8]"],
+    ),
+    refused(
+        "magnify photo.png --map map.exr -o out.png --max-added=inf",
+        &["--max-added"],
+    ),
+    refused(
+        "magnify photo.png --map map.exr -o out.png --in-focus=nan",
+        &["--in-focus"],
+    ),
+    ok("magnify photo.png --map map.exr -o out.png", &["out.png"]),
     refused(
         "eval --realistic --deblur --methods ml --deblur-lambda=-1",
         &["--deblur-lambda"],
