@@ -341,6 +341,21 @@ mod tests {
     }
 
     #[test]
+    fn the_result_does_not_depend_on_the_thread_count() {
+        let img = texture(70, 90);
+        let map = Plane::from_fn(70, 90, |x, y| 0.5 + ((x * 3 + y) % 40) as f32 / 8.0);
+        let cfg = MagnifyConfig::default();
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| magnify_planes(std::slice::from_ref(&img), &map, &cfg).unwrap())
+        };
+        assert_eq!(run(1), run(3));
+    }
+
+    #[test]
     fn added_radius_follows_the_rule_and_its_bounds() {
         let cfg = MagnifyConfig {
             factor: 2.0,
