@@ -105,6 +105,9 @@ pub struct EstimateOptions {
     /// How far the scale pyramid reaches (radii beyond the estimators' 6 px) and how large a
     /// working image it analyses.
     pub pyramid: crate::pyramid::PyramidOptions,
+    /// Advanced by the pixels analysed, level by level (a bar on a terminal for a long
+    /// estimate); its length is set by the estimate.
+    pub progress: Option<indicatif::ProgressBar>,
 }
 
 /// Estimate the defocus map of a luminance image with `method`: radii in its pixels, up to
@@ -135,10 +138,19 @@ pub fn estimate_with_levels(
         .work_pixels
         .is_none_or(|px| image.len() as u64 <= px)
         && options.pyramid.coarse_levels(image.width, image.height) == 0;
-    if single {
-        return estimate_level(image, method, options, model, None, timings);
+    if let Some(bar) = &options.progress {
+        let sizes = crate::pyramid::level_sizes(image.width, image.height, &options.pyramid);
+        bar.set_length(sizes.iter().map(|&(w, h)| (w * h) as u64).sum());
+        bar.set_position(0);
     }
-    crate::pyramid::estimate_pyramid(
+    if single {
+        let map = estimate_level(image, method, options, model, None, timings);
+        if let Some(bar) = &options.progress {
+            bar.finish_and_clear();
+        }
+        return map;
+    }
+    let map = crate::pyramid::estimate_pyramid(
         image,
         &options.pyramid,
         |level, k, needed| {
@@ -157,7 +169,11 @@ pub fn estimate_with_levels(
             map
         },
         reports,
-    )
+    );
+    if let Some(bar) = &options.progress {
+        bar.finish_and_clear();
+    }
+    map
 }
 
 /// One image (a level of the pyramid) at its own scale, radii 0.5–6 px. Photographs of more
@@ -174,8 +190,15 @@ fn estimate_level(
 ) -> Result<Plane> {
     let tiled =
         image.len() > tiling::TILE_ABOVE_PIXELS && !matches!(method, Method::Ml | Method::Ml1);
+    let advance = |pixels: usize| {
+        if let Some(bar) = &options.progress {
+            bar.inc(pixels as u64);
+        }
+    };
     if !tiled {
-        return estimate_whole(image, method, options, model, timings);
+        let map = estimate_whole(image, method, options, model, timings);
+        advance(image.len());
+        return map;
     }
     // Every tile must see the noise level of the whole photograph, not its own.
     let quant = options.quantisation.as_ref();
@@ -208,15 +231,23 @@ fn estimate_level(
         image,
         tiling::TILE_CORE,
         tiling::TILE_MARGIN,
-        |tile| needed.is_none_or(|n| tile.core_of(n).data.iter().any(|&v| v > 0.0)),
         |tile| {
-            estimate_whole(
-                tile,
+            let wanted = needed.is_none_or(|n| tile.core_of(n).data.iter().any(|&v| v > 0.0));
+            if !wanted {
+                advance(tile.core_w * tile.core_h);
+            }
+            wanted
+        },
+        |tile, outer| {
+            let map = estimate_whole(
+                outer,
                 method,
                 &tile_options,
                 tile_model.as_ref().or(model),
                 timings,
-            )
+            );
+            advance(tile.core_w * tile.core_h);
+            map
         },
     )
 }

@@ -5,13 +5,19 @@
 //! made by averaging 2×2 pixels (in linear light: what a sensor with pixels twice as large
 //! would record), down to the level that covers `max_radius`.
 //!
-//! Fusion, coarse to fine, one rule for every method: start from the coarsest level's map;
-//! at each finer level k, where the map so far reads at most [`HANDOFF`].0 px at level k's
-//! scale, take level k's reading; where it reads at least [`HANDOFF`].1 px, keep the coarser
-//! one (a level reads radii near the top of its range too small, and cannot read beyond it);
-//! in between, blend linearly. A finer level is computed only where the map so far asks for
-//! it (whole tiles are skipped where no pixel does), so large defocused regions cost only
-//! the coarse levels.
+//! Fusion, coarse to fine, one rule for every method (a ramp is 0 below its start, 1 above
+//! its end, linear between): start from the coarsest level's map. Each value carries its
+//! *evidence* e ∈ [0, 1]: how far some level read it inside its range (1 below
+//! [`HANDOFF`].0 of that level's px) rather than at the top, where a level saturates and
+//! cannot read further (0 above [`HANDOFF`].1); once read, it stays read. At each finer level k, with c the map so far
+//! in level k's px and f level k's own reading, the coarser map's weight is
+//! e · ramp(c over [`COARSE_ABOVE`]): where the coarser levels read more than level k can
+//! (and read it inside their range), their value stands; where they read a radius level k
+//! can read, level k refines it; where no level read a pixel inside its range (a flat
+//! region saturates at every scale), level k's own reading stays. Level k is computed only
+//! where it can change the result: not where a coarser level read, with full evidence, more
+//! than [`SKIP_ABOVE`] px at level k's scale (whole tiles are skipped where no pixel needs
+//! it), so large defocused regions cost only the coarse levels.
 //!
 //! `work_pixels` caps the finest resolution analysed: a larger photograph is first reduced to
 //! it (area averaging), and the map is brought back to the photograph's size, the radii scaled
@@ -21,9 +27,14 @@
 use crate::error::Result;
 use crate::plane::Plane;
 
-/// Level-k radii (in level-k pixels) below which level k's reading is taken, and above which
-/// the coarser one is kept.
-pub const HANDOFF: (f32, f32) = (3.0, 4.5);
+/// Where the coarser map reads (level-k px) at most .0, level k's reading is taken; at least
+/// .1, the coarser one, if some level read it inside its range.
+pub const COARSE_ABOVE: (f32, f32) = (5.0, 6.5);
+/// A level reads a pixel inside its range (evidence 1) below .0 of its own px, at its top
+/// (evidence 0, where it saturates) above .1.
+pub const HANDOFF: (f32, f32) = (5.0, 5.75);
+/// Where the coarser map reads more than this (level-k px), level k is not read at all.
+pub const SKIP_ABOVE: f32 = 9.0;
 /// The top of every level's range, in its own pixels.
 pub const LEVEL_MAX_RADIUS: f32 = 6.0;
 /// Smallest side of a level: below it the likelihood's window would see mostly padding.
@@ -62,6 +73,39 @@ impl PyramidOptions {
         }
         levels
     }
+}
+
+/// The sizes of the levels [`estimate_pyramid`] analyses for a `width × height` photograph,
+/// finest first.
+pub fn level_sizes(width: usize, height: usize, options: &PyramidOptions) -> Vec<(usize, usize)> {
+    let (mut w, mut h) = match options.work_pixels {
+        Some(px) if (width * height) as u64 > px => reduced_size(width, height, px),
+        _ => (width, height),
+    };
+    let mut sizes = vec![(w, h)];
+    for _ in 0..options.coarse_levels(w, h) {
+        w = w.div_ceil(2);
+        h = h.div_ceil(2);
+        sizes.push((w, h));
+    }
+    sizes
+}
+
+/// The size [`reduce_to`] gives a `width × height` plane.
+fn reduced_size(width: usize, height: usize, pixels: u64) -> (usize, usize) {
+    let (mut w, mut h) = (width, height);
+    while (w * h) as u64 > 4 * pixels {
+        w = w.div_ceil(2);
+        h = h.div_ceil(2);
+    }
+    if (w * h) as u64 <= pixels {
+        return (w, h);
+    }
+    let s = (pixels as f64 / (w * h) as f64).sqrt();
+    (
+        ((w as f64 * s).floor() as usize).max(1),
+        ((h as f64 * s).floor() as usize).max(1),
+    )
 }
 
 /// What one level of the pyramid did, for `--timings` and the map's metadata.
@@ -119,11 +163,7 @@ pub fn reduce_to(p: &Plane, pixels: u64) -> Plane {
     if cur.len() as u64 <= pixels {
         return cur;
     }
-    let s = (pixels as f64 / cur.len() as f64).sqrt();
-    let (w, h) = (
-        ((cur.width as f64 * s).floor() as usize).max(1),
-        ((cur.height as f64 * s).floor() as usize).max(1),
-    );
+    let (w, h) = reduced_size(p.width, p.height, pixels);
     // Smooth by the half-pixel the resampling skips, then sample.
     resample(&box_blur(&cur, 1), w, h)
 }
@@ -199,10 +239,20 @@ pub fn guided_filter(guide: &Plane, src: &Plane, r: usize, eps: f32) -> Plane {
     )
 }
 
-/// The weight of the finer level's reading where the coarser map reads `coarse` (level-k px).
-pub fn fine_weight(coarse: f32) -> f32 {
+/// 0 below `lo`, 1 above `hi`, linear in between.
+fn ramp(v: f32, (lo, hi): (f32, f32)) -> f32 {
+    ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
+}
+
+/// The weight of the coarser map's reading `coarse` (level-k px) against level k's own.
+pub fn coarse_weight(coarse: f32) -> f32 {
+    ramp(coarse, COARSE_ABOVE)
+}
+
+/// How far a level's reading `fine` (its own px) is inside its range.
+pub fn fine_weight(fine: f32) -> f32 {
     let (lo, hi) = HANDOFF;
-    ((hi - coarse) / (hi - lo)).clamp(0.0, 1.0)
+    ((hi - fine) / (hi - lo)).clamp(0.0, 1.0)
 }
 
 /// Estimate over the pyramid of `image`: `estimate_level(level_image, level, needed)` reads
@@ -225,9 +275,11 @@ pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
         let next = downscale_half(levels.last().expect("level 0"));
         levels.push(next);
     }
-    // Coarsest level first, whole.
+    // Coarsest level first, whole. `evidence` is how much of each pixel's value some level
+    // read inside its range (1) rather than at its top, where it saturates (0).
     let top = levels.len() - 1;
     let mut fused = estimate_level(&levels[top], top, None)?;
+    let mut evidence = fused.map(fine_weight);
     reports.push(LevelReport {
         level: top,
         width: levels[top].width,
@@ -238,7 +290,18 @@ pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
         let level = &levels[k];
         // The map so far, at level k's size and in its pixels.
         let coarse_map = resample(&fused, level.width, level.height).map(|r| 2.0 * r);
-        let needed = coarse_map.map(|r| if fine_weight(r) > 0.0 { 1.0 } else { 0.0 });
+        let coarse_evidence = resample(&evidence, level.width, level.height);
+        let settled = |c: f32, e: f32| e >= 1.0 && c >= SKIP_ABOVE;
+        let needed = Plane::from_vec(
+            level.width,
+            level.height,
+            coarse_map
+                .data
+                .iter()
+                .zip(&coarse_evidence.data)
+                .map(|(&c, &e)| if settled(c, e) { 0.0 } else { 1.0 })
+                .collect(),
+        );
         let share = needed.data.iter().filter(|&&v| v > 0.0).count() as f64 / needed.len() as f64;
         reports.push(LevelReport {
             level: k,
@@ -248,26 +311,25 @@ pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
         });
         if share == 0.0 {
             fused = coarse_map;
+            evidence = coarse_evidence;
             continue;
         }
         let fine = estimate_level(level, k, Some(&needed))?;
-        fused = Plane::from_vec(
-            level.width,
-            level.height,
-            coarse_map
-                .data
-                .iter()
-                .zip(&fine.data)
-                .map(|(&c, &f)| {
-                    let w = fine_weight(c);
-                    if w == 0.0 {
-                        c
-                    } else {
-                        w * f + (1.0 - w) * c
-                    }
-                })
-                .collect(),
-        );
+        let mut next_evidence = Vec::with_capacity(level.len());
+        let next: Vec<f32> = (0..level.len())
+            .map(|i| {
+                let (c, e, f) = (coarse_map.data[i], coarse_evidence.data[i], fine.data[i]);
+                if settled(c, e) {
+                    next_evidence.push(1.0);
+                    return c;
+                }
+                let wc = e * coarse_weight(c);
+                next_evidence.push((1.0 - wc) * fine_weight(f).max(e) + wc * e);
+                (1.0 - wc) * f + wc * c
+            })
+            .collect();
+        fused = Plane::from_vec(level.width, level.height, next);
+        evidence = Plane::from_vec(level.width, level.height, next_evidence);
     }
     if (fused.width, fused.height) == (image.width, image.height) {
         return Ok(fused);
@@ -293,6 +355,43 @@ pub fn estimate_pyramid_simple(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_region_no_level_reads_keeps_the_finest_reading() {
+        // Flat: every level reads the top of its range.
+        let image = Plane::new(256, 256);
+        let map = estimate_pyramid_simple(&image, &PyramidOptions::default(), |level, _, _| {
+            Ok(Plane::filled(level.width, level.height, LEVEL_MAX_RADIUS))
+        })
+        .unwrap();
+        assert!(map
+            .data
+            .iter()
+            .all(|&v| (v - LEVEL_MAX_RADIUS).abs() < 1e-4));
+    }
+
+    #[test]
+    fn level_sizes_are_the_sizes_the_pyramid_makes() {
+        for &(w, h, work) in &[
+            (700, 300, None),
+            (901, 77, Some(20_000)),
+            (640, 480, Some(50_000)),
+        ] {
+            let options = PyramidOptions {
+                max_radius: 48.0,
+                work_pixels: work,
+            };
+            let image = Plane::new(w, h);
+            let mut level = match work {
+                Some(px) => reduce_to(&image, px),
+                None => image,
+            };
+            for &(lw, lh) in &level_sizes(w, h, &options) {
+                assert_eq!((level.width, level.height), (lw, lh));
+                level = downscale_half(&level);
+            }
+        }
+    }
 
     #[test]
     fn levels_reach_the_largest_radius_while_the_image_allows() {

@@ -98,14 +98,14 @@ pub fn estimate_tiled_where<E>(
     core: usize,
     margin: usize,
     wanted: impl Fn(&Tile) -> bool,
-    mut estimate: impl FnMut(&Plane) -> Result<Plane, E>,
+    mut estimate: impl FnMut(&Tile, &Plane) -> Result<Plane, E>,
 ) -> Result<Plane, E> {
     let mut map = Plane::filled(image.width, image.height, crate::imageio::MIN_MAP_RADIUS);
     for t in tiles(image.width, image.height, core, margin) {
         if !wanted(&t) {
             continue;
         }
-        let tile_map = estimate(&t.outer_of(image))?;
+        let tile_map = estimate(&t, &t.outer_of(image))?;
         t.paste_core(&tile_map, &mut map);
     }
     Ok(map)

@@ -97,6 +97,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         model: model.as_ref(),
     };
     if !batch {
+        // One photograph: its own bar, in pixels analysed over the pyramid's levels.
+        let options = EstimateOptions {
+            progress: Some(dme::progress::percent_bar("estimate")),
+            ..options.clone()
+        };
+        let context = RunContext {
+            options: &options,
+            ..context
+        };
         return context.estimate_one(&jobs[0], preview.as_deref());
     }
     run_batch(&context, jobs)
