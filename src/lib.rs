@@ -13,6 +13,7 @@
 pub mod apps;
 pub mod batch;
 pub mod blur;
+pub mod confidence;
 pub mod dataset;
 pub mod edge;
 pub mod error;
@@ -45,6 +46,6 @@ pub fn cache_root() -> std::path::PathBuf {
     }
     std::env::temp_dir().join("dme-cache")
 }
-pub use pipeline::{estimate, EstimateOptions, Method};
+pub use pipeline::{estimate, estimate_with_confidence, Estimate, EstimateOptions, Method};
 pub use plane::Plane;
 pub use timings::Timings;

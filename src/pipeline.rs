@@ -105,6 +105,18 @@ pub struct EstimateOptions {
     /// How far the scale pyramid reaches (radii beyond the estimators' 6 px) and how large a
     /// working image it analyses.
     pub pyramid: crate::pyramid::PyramidOptions,
+    /// Also compute a per-pixel confidence from each of these cues
+    /// ([`estimate_with_confidence`]; empty: none). `dme estimate` asks for the default cue;
+    /// `dme eval` may compare several.
+    pub confidence: Vec<crate::confidence::Cue>,
+}
+
+/// A defocus map and how far to trust each of its pixels: one plane per cue of
+/// [`EstimateOptions::confidence`], in [0, 1], at the map's size (docs/DESIGN.md §14).
+#[derive(Clone, Debug)]
+pub struct Estimate {
+    pub map: Plane,
+    pub confidence: Vec<Plane>,
 }
 
 /// Estimate the defocus map of a luminance image with `method`: radii in its pixels, up to
@@ -130,6 +142,23 @@ pub fn estimate_with_levels(
     timings: &mut Timings,
     reports: &mut Vec<crate::pyramid::LevelReport>,
 ) -> Result<Plane> {
+    let options = EstimateOptions {
+        confidence: Vec::new(),
+        ..options.clone()
+    };
+    estimate_with_confidence(image, method, &options, model, timings, reports).map(|e| e.map)
+}
+
+/// [`estimate_with_levels`], also returning a confidence for every cue `options.confidence`
+/// names: computed at every level (and tile) beside the map and fused like it.
+pub fn estimate_with_confidence(
+    image: &Plane,
+    method: Method,
+    options: &EstimateOptions,
+    model: Option<&crate::rtf::Model>,
+    timings: &mut Timings,
+    reports: &mut Vec<crate::pyramid::LevelReport>,
+) -> Result<Estimate> {
     let single = options
         .pyramid
         .work_pixels
@@ -138,7 +167,7 @@ pub fn estimate_with_levels(
     if single {
         return estimate_level(image, method, options, model, None, timings);
     }
-    crate::pyramid::estimate_pyramid(
+    crate::pyramid::estimate_pyramid_with_confidence(
         image,
         &options.pyramid,
         |level, k, needed| {
@@ -152,12 +181,13 @@ pub fn estimate_with_levels(
                 ..options.clone()
             };
             let start = std::time::Instant::now();
-            let map = estimate_level(level, method, &level_options, model, needed, timings);
+            let estimate = estimate_level(level, method, &level_options, model, needed, timings);
             timings.add(&format!("pyramid level {k}"), start.elapsed());
-            map
+            estimate.map(|e| (e.map, e.confidence))
         },
         reports,
     )
+    .map(|(map, confidence)| Estimate { map, confidence })
 }
 
 /// One image (a level of the pyramid) at its own scale, radii 0.5–6 px. Photographs of more
@@ -171,7 +201,7 @@ fn estimate_level(
     model: Option<&crate::rtf::Model>,
     needed: Option<&Plane>,
     timings: &mut Timings,
-) -> Result<Plane> {
+) -> Result<Estimate> {
     let tiled =
         image.len() > tiling::TILE_ABOVE_PIXELS && !matches!(method, Method::Ml | Method::Ml1);
     if !tiled {
@@ -204,25 +234,120 @@ fn estimate_level(
         likelihood: fixed_noise(&options.likelihood, timings),
         ..options.clone()
     };
-    tiling::estimate_tiled_where(
+    let planes = tiling::estimate_tiled_planes_where(
         image,
         tiling::TILE_CORE,
         tiling::TILE_MARGIN,
         |tile| needed.is_none_or(|n| tile.core_of(n).data.iter().any(|&v| v > 0.0)),
         |tile| {
-            estimate_whole(
+            let e = estimate_whole(
                 tile,
                 method,
                 &tile_options,
                 tile_model.as_ref().or(model),
                 timings,
-            )
+            )?;
+            Ok(std::iter::once(e.map).chain(e.confidence).collect())
         },
-    )
+    )?;
+    let mut planes = planes.into_iter();
+    Ok(Estimate {
+        map: planes.next().expect("a tiled estimate has its map"),
+        confidence: planes.collect(),
+    })
 }
 
-/// [`estimate`] on the whole image at once.
+/// [`estimate`] on the whole image at once, with the confidence when asked.
 fn estimate_whole(
+    image: &Plane,
+    method: Method,
+    options: &EstimateOptions,
+    model: Option<&crate::rtf::Model>,
+    timings: &mut Timings,
+) -> Result<Estimate> {
+    if options.confidence.is_empty() {
+        return estimate_map(image, method, options, model, timings).map(|map| Estimate {
+            map,
+            confidence: Vec::new(),
+        });
+    }
+    let mut cues = timings.time("confidence", || crate::confidence::Cues::of_image(image));
+    let map = match method {
+        Method::Rtf | Method::Full => {
+            let model = model
+                .ok_or_else(|| DmeError::Config(format!("method '{method}' needs a model")))?;
+            check_size(image)?;
+            let (base, spread) = crate::rtf::data::BaseInputs::compute_with_spread(
+                image,
+                &model.config,
+                options.quantisation.as_ref(),
+                timings,
+            )?;
+            let (map, _, precision) =
+                timings.time("rtf", || model.predict_base_with_precision(&base));
+            cues.spread = spread;
+            cues.precision = Some(precision);
+            cues.edges = crate::confidence::Cues::edge_disagreement(&base.edge);
+            cues.ml = base.radii.first().cloned();
+            map
+        }
+        Method::Ml | Method::Ml1 => {
+            let feature = ml_feature(image, method, options, timings)?;
+            cues.spread = feature.spread;
+            feature
+                .radii
+                .into_iter()
+                .next()
+                .expect("feature has one channel")
+        }
+        _ => {
+            let map = estimate_map(image, method, options, model, timings)?;
+            // The edge methods have no likelihood of their own: read the two-orientation one.
+            let feature = ml_feature(image, Method::Ml, options, timings)?;
+            cues.spread = feature.spread;
+            cues.ml = feature.radii.into_iter().next();
+            map
+        }
+    };
+    let confidence = timings.time("confidence", || {
+        options
+            .confidence
+            .iter()
+            .map(|&cue| cues.confidence(cue, &map))
+            .collect()
+    });
+    Ok(Estimate { map, confidence })
+}
+
+fn check_size(image: &Plane) -> Result<()> {
+    let min = likelihood::MIN_SIDE;
+    if image.width < min || image.height < min {
+        return Err(DmeError::ImageSize {
+            width: image.width,
+            height: image.height,
+            message: format!("too small: the likelihood needs at least {min}×{min} pixels"),
+        });
+    }
+    Ok(())
+}
+
+/// The likelihood feature an ML method reads (its highest maximum only).
+fn ml_feature(
+    image: &Plane,
+    method: Method,
+    options: &EstimateOptions,
+    timings: &mut Timings,
+) -> Result<likelihood::Feature> {
+    let mut cfg = options.likelihood.clone();
+    if method == Method::Ml1 {
+        cfg.orientations = likelihood::Orientations::One;
+    }
+    cfg.k = 1;
+    likelihood::compute_feature_rounded(image, &cfg, options.quantisation.as_ref(), timings)
+}
+
+/// The map alone.
+fn estimate_map(
     image: &Plane,
     method: Method,
     options: &EstimateOptions,
@@ -230,24 +355,11 @@ fn estimate_whole(
     timings: &mut Timings,
 ) -> Result<Plane> {
     match method {
-        Method::Ml | Method::Ml1 => {
-            let mut cfg = options.likelihood.clone();
-            if method == Method::Ml1 {
-                cfg.orientations = likelihood::Orientations::One;
-            }
-            cfg.k = 1;
-            let feature = likelihood::compute_feature_rounded(
-                image,
-                &cfg,
-                options.quantisation.as_ref(),
-                timings,
-            )?;
-            Ok(feature
-                .radii
-                .into_iter()
-                .next()
-                .expect("feature has one channel"))
-        }
+        Method::Ml | Method::Ml1 => Ok(ml_feature(image, method, options, timings)?
+            .radii
+            .into_iter()
+            .next()
+            .expect("feature has one channel")),
         Method::ZhuoSim => {
             Ok(timings.time("zhuo-sim", || crate::edge::zhuo_sim(image, &options.edge)))
         }

@@ -215,6 +215,28 @@ pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
     mut estimate_level: impl FnMut(&Plane, usize, Option<&Plane>) -> std::result::Result<Plane, E>,
     reports: &mut Vec<LevelReport>,
 ) -> std::result::Result<Plane, E> {
+    estimate_pyramid_with_confidence(
+        image,
+        options,
+        |level, k, needed| estimate_level(level, k, needed).map(|m| (m, Vec::new())),
+        reports,
+    )
+    .map(|(map, _)| map)
+}
+
+/// [`estimate_pyramid`] where every level also returns confidence planes (in [0, 1], the same
+/// number at every level): they are fused with the maps' weights and brought back to
+/// `image`'s size, so each pixel's confidence is that of the levels its radius was read from.
+pub fn estimate_pyramid_with_confidence<E: From<crate::error::DmeError>>(
+    image: &Plane,
+    options: &PyramidOptions,
+    mut estimate_level: impl FnMut(
+        &Plane,
+        usize,
+        Option<&Plane>,
+    ) -> std::result::Result<(Plane, Vec<Plane>), E>,
+    reports: &mut Vec<LevelReport>,
+) -> std::result::Result<(Plane, Vec<Plane>), E> {
     let work = match options.work_pixels {
         Some(px) if image.len() as u64 > px => reduce_to(image, px),
         _ => image.clone(),
@@ -227,7 +249,7 @@ pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
     }
     // Coarsest level first, whole.
     let top = levels.len() - 1;
-    let mut fused = estimate_level(&levels[top], top, None)?;
+    let (mut fused, mut confidence) = estimate_level(&levels[top], top, None)?;
     reports.push(LevelReport {
         level: top,
         width: levels[top].width,
@@ -238,6 +260,10 @@ pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
         let level = &levels[k];
         // The map so far, at level k's size and in its pixels.
         let coarse_map = resample(&fused, level.width, level.height).map(|r| 2.0 * r);
+        let coarse_conf: Vec<Plane> = confidence
+            .iter()
+            .map(|c| resample(c, level.width, level.height))
+            .collect();
         let needed = coarse_map.map(|r| if fine_weight(r) > 0.0 { 1.0 } else { 0.0 });
         let share = needed.data.iter().filter(|&&v| v > 0.0).count() as f64 / needed.len() as f64;
         reports.push(LevelReport {
@@ -248,36 +274,52 @@ pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
         });
         if share == 0.0 {
             fused = coarse_map;
+            confidence = coarse_conf;
             continue;
         }
-        let fine = estimate_level(level, k, Some(&needed))?;
-        fused = Plane::from_vec(
-            level.width,
-            level.height,
-            coarse_map
-                .data
-                .iter()
-                .zip(&fine.data)
-                .map(|(&c, &f)| {
-                    let w = fine_weight(c);
-                    if w == 0.0 {
-                        c
-                    } else {
-                        w * f + (1.0 - w) * c
-                    }
-                })
-                .collect(),
-        );
+        let (fine, fine_conf) = estimate_level(level, k, Some(&needed))?;
+        let blend = |coarse: &Plane, fine: &Plane| {
+            Plane::from_vec(
+                level.width,
+                level.height,
+                coarse_map
+                    .data
+                    .iter()
+                    .zip(coarse.data.iter().zip(&fine.data))
+                    .map(|(&c, (&cv, &fv))| {
+                        let w = fine_weight(c);
+                        if w == 0.0 {
+                            cv
+                        } else {
+                            w * fv + (1.0 - w) * cv
+                        }
+                    })
+                    .collect(),
+            )
+        };
+        confidence = coarse_conf
+            .iter()
+            .zip(&fine_conf)
+            .map(|(cc, fc)| blend(cc, fc))
+            .collect();
+        fused = blend(&coarse_map, &fine);
     }
     if (fused.width, fused.height) == (image.width, image.height) {
-        return Ok(fused);
+        return Ok((fused, confidence));
     }
     // Back to the photograph's size: radii scale with it, edges follow the photograph.
     let scale = image.width as f32 / fused.width as f32;
     let up = resample(&fused, image.width, image.height).map(|r| r * scale);
     let r = (2.0 * scale).ceil() as usize;
     let refined = guided_filter(image, &up, r.max(1), 1e-4);
-    Ok(refined.map(|v| v.max(crate::imageio::MIN_MAP_RADIUS)))
+    let confidence = confidence
+        .iter()
+        .map(|c| resample(c, image.width, image.height).map(|v| v.clamp(0.0, 1.0)))
+        .collect();
+    Ok((
+        refined.map(|v| v.max(crate::imageio::MIN_MAP_RADIUS)),
+        confidence,
+    ))
 }
 
 /// The pyramid's map without a need mask (for tests and callers that read every level).

@@ -100,15 +100,40 @@ pub fn estimate_tiled_where<E>(
     wanted: impl Fn(&Tile) -> bool,
     mut estimate: impl FnMut(&Plane) -> Result<Plane, E>,
 ) -> Result<Plane, E> {
-    let mut map = Plane::filled(image.width, image.height, crate::imageio::MIN_MAP_RADIUS);
+    let planes = estimate_tiled_planes_where(image, core, margin, wanted, |t| {
+        estimate(t).map(|m| vec![m])
+    })?;
+    Ok(planes.into_iter().next().expect("one plane per tile"))
+}
+
+/// [`estimate_tiled_where`] for estimates of several planes (a map and its confidence): every
+/// tile returns the same number of planes, each assembled from the cores. Planes of skipped
+/// tiles are left at the map's lowest radius.
+pub fn estimate_tiled_planes_where<E>(
+    image: &Plane,
+    core: usize,
+    margin: usize,
+    wanted: impl Fn(&Tile) -> bool,
+    mut estimate: impl FnMut(&Plane) -> Result<Vec<Plane>, E>,
+) -> Result<Vec<Plane>, E> {
+    let blank = || Plane::filled(image.width, image.height, crate::imageio::MIN_MAP_RADIUS);
+    let mut whole: Vec<Plane> = Vec::new();
     for t in tiles(image.width, image.height, core, margin) {
         if !wanted(&t) {
             continue;
         }
-        let tile_map = estimate(&t.outer_of(image))?;
-        t.paste_core(&tile_map, &mut map);
+        let planes = estimate(&t.outer_of(image))?;
+        if whole.is_empty() {
+            whole = planes.iter().map(|_| blank()).collect();
+        }
+        for (p, w) in planes.iter().zip(whole.iter_mut()) {
+            t.paste_core(p, w);
+        }
     }
-    Ok(map)
+    if whole.is_empty() {
+        whole.push(blank());
+    }
+    Ok(whole)
 }
 
 /// Run `estimate` on every tile of `image` in turn (each estimate is parallel inside; tiles in

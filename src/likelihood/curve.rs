@@ -342,9 +342,31 @@ pub fn k_maxima(curve: &[f32], radii: &[f32], k: usize, out: &mut Vec<(f32, f32)
     }
 }
 
+/// The span, in px, of the radii whose curve value reaches `floor`, the radius `peak` included:
+/// wide where the likelihood cannot tell radii apart (flat texture, large blur, two
+/// explanations far apart), narrow where it singles one out.
+pub fn spread(curve: &[f32], radii: &[f32], peak: f32, floor: f32) -> f32 {
+    let (mut lo, mut hi) = (peak, peak);
+    for (&c, &r) in curve.iter().zip(radii) {
+        if c >= floor {
+            lo = lo.min(r);
+            hi = hi.max(r);
+        }
+    }
+    hi - lo
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn spread_spans_every_radius_above_the_floor() {
+        let radii = [0.5, 1.0, 1.5, 2.0, 2.5];
+        let curve = [0.0, -5.0, -1.0, -9.0, -0.5];
+        assert_eq!(spread(&curve, &radii, 0.5, -1.0), 2.0);
+        assert_eq!(spread(&curve, &radii, 0.5, -0.1), 0.0);
+    }
 
     #[test]
     fn fast_ln_is_accurate() {

@@ -129,7 +129,14 @@ pub struct Feature {
     pub noise_sigma: f32,
     /// The camera noise level (a, b) it used, with [`NoiseModel::Camera`].
     pub noise_level: Option<nlf::NoiseLevel>,
+    /// Per pixel and per threshold of [`SPREAD_NATS`], the span in px of the radii whose
+    /// log-likelihood lies within that many nats of the highest maximum: how sharply the curve
+    /// singles out its answer (a confidence cue, docs/DESIGN.md §14).
+    pub spread: Vec<Plane>,
 }
+
+/// Thresholds, in nats below the highest maximum, at which [`Feature::spread`] is measured.
+pub const SPREAD_NATS: [f32; 3] = [2.0, 8.0, 32.0];
 
 /// Window sizes N accepted (odd): beyond 201 the per-pixel cost grows without benefit.
 pub const WINDOW_RANGE: (usize, usize) = (5, 201);
@@ -294,6 +301,7 @@ pub fn compute_feature_banded(
     let k = cfg.k;
     let mut radii_out = vec![Plane::new(w, h); k];
     let mut rel_out = vec![Plane::new(w, h); k];
+    let mut spread_out = vec![Plane::new(w, h); SPREAD_NATS.len()];
     let band_rows = band_rows.clamp(1, h);
     let use_fma = crate::simd::avx2_fma();
     let mut y0 = 0;
@@ -370,6 +378,11 @@ pub fn compute_feature_banded(
                     .row_mut(y)
                     .copy_from_slice(&row.rel[c * w..(c + 1) * w]);
             }
+            for (c, plane) in spread_out.iter_mut().enumerate() {
+                plane
+                    .row_mut(y)
+                    .copy_from_slice(&row.spread[c * w..(c + 1) * w]);
+            }
         }
         y0 = y1;
     }
@@ -378,6 +391,7 @@ pub fn compute_feature_banded(
         rel_loglik: rel_out,
         noise_sigma: sigma,
         noise_level: level,
+        spread: spread_out,
     })
 }
 
@@ -413,6 +427,7 @@ impl RowScratch {
 struct RowFeature {
     radii: Vec<f32>,
     rel: Vec<f32>,
+    spread: Vec<f32>,
 }
 
 impl RowFeature {
@@ -420,6 +435,7 @@ impl RowFeature {
         RowFeature {
             radii: vec![0f32; w * k],
             rel: vec![0f32; w * k],
+            spread: vec![0f32; w * SPREAD_NATS.len()],
         }
     }
 }
@@ -533,6 +549,11 @@ fn row_feature<const FMA: bool>(
             for (c, &(rad, ll)) in scratch.maxima.iter().enumerate() {
                 out.radii[c * w + x0 + l] = rad;
                 out.rel[c * w + x0 + l] = ll - best;
+            }
+            let peak = scratch.maxima[0].0;
+            for (c, nats) in SPREAD_NATS.iter().enumerate() {
+                out.spread[c * w + x0 + l] =
+                    curve::spread(&scratch.lane_curve, radii, peak, best - nats);
             }
         }
         x0 += LANES;

@@ -41,6 +41,17 @@ impl BaseInputs {
         quant: Option<&crate::likelihood::nlf::Quantisation>,
         timings: &mut Timings,
     ) -> Result<BaseInputs> {
+        Self::compute_with_spread(image, cfg, quant, timings).map(|(base, _)| base)
+    }
+
+    /// [`BaseInputs::compute_rounded`], also returning the likelihood's spread planes
+    /// ([`crate::likelihood::Feature::spread`]).
+    pub fn compute_with_spread(
+        image: &Plane,
+        cfg: &RtfConfig,
+        quant: Option<&crate::likelihood::nlf::Quantisation>,
+        timings: &mut Timings,
+    ) -> Result<(BaseInputs, Vec<Plane>)> {
         // The edge maps and the local statistics do not depend on the feature: the branches
         // run side by side.
         let mut side_timings = Timings::default();
@@ -64,12 +75,15 @@ impl BaseInputs {
         );
         timings.merge(&side_timings);
         let feature = feature?;
-        Ok(BaseInputs {
-            radii: feature.radii,
-            rel_loglik: feature.rel_loglik,
-            stats,
-            edge,
-        })
+        Ok((
+            BaseInputs {
+                radii: feature.radii,
+                rel_loglik: feature.rel_loglik,
+                stats,
+                edge,
+            },
+            feature.spread,
+        ))
     }
 
     /// Inputs from given feature planes only (no statistics, no edge maps): for tests and for

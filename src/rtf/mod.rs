@@ -46,6 +46,18 @@ impl Stage {
         stage: usize,
         inputs: &StageInputs,
     ) -> (Plane, SolveStats) {
+        let (map, stats, _) = self.predict_with_precision(cfg, stage, inputs);
+        (map, stats)
+    }
+
+    /// [`Stage::predict`], also returning the diagonal of the CRF's precision matrix A: how
+    /// strongly the factors pin each pixel's label (a confidence cue, docs/DESIGN.md §14).
+    pub fn predict_with_precision(
+        &self,
+        cfg: &RtfConfig,
+        stage: usize,
+        inputs: &StageInputs,
+    ) -> (Plane, SolveStats, Plane) {
         let layout =
             factors::FactorLayout::new(cfg.connectivity, data::basis_map_count(cfg, stage));
         let leaves = tree::leaf_maps(&self.trees, &inputs.channels);
@@ -74,7 +86,7 @@ impl Stage {
                 .map(|v| if v.is_finite() { v.clamp(lo, hi) } else { lo })
                 .collect(),
         );
-        (map, stats)
+        (map, stats, Plane::from_vec(w, h, sys.diag))
     }
 }
 
@@ -164,14 +176,25 @@ impl Model {
 
     /// Run the stages on precomputed inputs.
     pub fn predict_base(&self, base: &BaseInputs) -> (Plane, Vec<SolveStats>) {
-        let mut prev: Option<Plane> = None;
+        let (map, stats, _) = self.predict_base_with_precision(base);
+        (map, stats)
+    }
+
+    /// [`Model::predict_base`], also returning the last stage's precision diagonal (see
+    /// [`Stage::predict_with_precision`]).
+    pub fn predict_base_with_precision(
+        &self,
+        base: &BaseInputs,
+    ) -> (Plane, Vec<SolveStats>, Plane) {
+        let mut prev: Option<(Plane, Plane)> = None;
         let mut stats = Vec::new();
         for (m, stage) in self.stages.iter().enumerate() {
-            let inputs = data::stage_inputs(base, prev.as_ref(), &self.config);
-            let (map, st) = stage.predict(&self.config, m, &inputs);
+            let inputs = data::stage_inputs(base, prev.as_ref().map(|p| &p.0), &self.config);
+            let (map, st, precision) = stage.predict_with_precision(&self.config, m, &inputs);
             stats.push(st);
-            prev = Some(map);
+            prev = Some((map, precision));
         }
-        (prev.expect("a model has at least one stage"), stats)
+        let (map, precision) = prev.expect("a model has at least one stage");
+        (map, stats, precision)
     }
 }
