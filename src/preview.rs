@@ -127,6 +127,69 @@ pub fn render_preview(map: &Plane) -> [Plane; 3] {
     rgb
 }
 
+/// The preview of `map` with its confidence beside it, in grey (black 0, white 1; docs/DESIGN.md
+/// §14), under the same kind of legend.
+pub fn render_preview_with_confidence(map: &Plane, confidence: &Plane) -> [Plane; 3] {
+    let left = render_preview(map);
+    let (lw, h) = (left[0].width, left[0].height);
+    let gap = 8;
+    let w = lw + gap + confidence.width.max(60);
+    let scale = if map.width.max(60) >= 240 { 2 } else { 1 };
+    let margin = 2 * scale;
+    let bar_h = 8 * scale;
+    let mut rgb: [Plane; 3] = std::array::from_fn(|_| Plane::filled(w, h, 1.0));
+    for (ch, plane) in rgb.iter_mut().enumerate() {
+        plane.paste(&left[ch], 0, 0);
+    }
+    let x0 = lw + gap;
+    let grey = |v: f32| {
+        if v.is_finite() {
+            v.clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
+    };
+    for y in 0..confidence.height.min(h) {
+        for x in 0..confidence.width {
+            let v = grey(confidence.get(x, y));
+            for plane in rgb.iter_mut() {
+                plane.set(x0 + x, y, v);
+            }
+        }
+    }
+    let bar_w = (w - x0).saturating_sub(2 * margin);
+    for y in map.height + margin..(map.height + bar_h).min(h) {
+        for x in 0..bar_w {
+            let v = x as f32 / (bar_w - 1).max(1) as f32;
+            for plane in rgb.iter_mut() {
+                plane.set(x0 + margin + x, y, v);
+            }
+        }
+    }
+    let ty = map.height + bar_h + scale;
+    let black = [0.0; 3];
+    draw_text(&mut rgb, "0", x0 + margin, ty, scale, black);
+    let hl = "1 CONFIDENCE";
+    draw_text(
+        &mut rgb,
+        hl,
+        w.saturating_sub(margin + hl.len() * 4 * scale),
+        ty,
+        scale,
+        black,
+    );
+    rgb
+}
+
+/// Write the preview of `map`, with its confidence beside it when given, as an 8-bit RGB PNG.
+pub fn write_preview_with(path: &Path, map: &Plane, confidence: Option<&Plane>) -> Result<()> {
+    let rgb = match confidence {
+        Some(c) => render_preview_with_confidence(map, c),
+        None => render_preview(map),
+    };
+    crate::imageio::write_color_png(path, &rgb, 8)
+}
+
 /// Write the preview of `map` as an 8-bit RGB PNG.
 pub fn write_preview(path: &Path, map: &Plane) -> Result<()> {
     let rgb = render_preview(map);

@@ -4,6 +4,7 @@
 
 mod apps;
 mod batch;
+mod confidence;
 mod edge;
 mod estimate;
 mod eval_apps;

@@ -1,5 +1,6 @@
 //! The precision–recall figure of blur detection (paper Figure 13): every method's mean curve
-//! in one PNG with axes, ticks and a legend, drawn directly into planes (no plotting crate).
+//! in one PNG with axes, ticks and a legend, drawn directly into planes (no plotting crate);
+//! and the sparsification curves of the confidence (docs/DESIGN.md §14) in the same style.
 
 use std::path::Path;
 
@@ -113,6 +114,117 @@ pub fn write_pr_plot(path: &Path, report: &DetectReport) -> Result<()> {
         .map(|(m, n)| (n.as_str(), m.curve.as_slice()))
         .collect();
     crate::imageio::write_color_png(path, &render_pr_plot(&curves), 8)
+}
+
+/// Draw sparsification curves: for every method (name, curve, oracle) the MAE of the most
+/// confident share of the pixels (x from 0.1 to 1) as a thick line and its oracle as a thin
+/// one of the same colour; y from 0 to the largest value.
+pub fn render_sparsification_plot(curves: &[(&str, &[f64], &[f64])]) -> [Plane; 3] {
+    let mut canvas = Canvas::new(WIDTH, HEIGHT);
+    let (l, r, t, b) = AREA;
+    let fractions = crate::confidence::SPARSIFICATION_FRACTIONS;
+    let top = curves
+        .iter()
+        .flat_map(|(_, c, o)| c.iter().chain(o.iter()))
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    // A round top: 1, 2 or 5 times a power of ten, at least the largest value.
+    let step = {
+        let raw = (top / 5.0).max(1e-3);
+        let p = 10f64.powf(raw.log10().floor());
+        [1.0, 2.0, 5.0, 10.0]
+            .iter()
+            .map(|m| m * p)
+            .find(|s| *s >= raw)
+            .unwrap_or(10.0 * p)
+    };
+    let y_max = (top / step).ceil().max(1.0) * step;
+    let to_px = |x: f64, y: f64| {
+        (
+            l as f64 + ((x - 0.1) / 0.9).clamp(0.0, 1.0) * (r - l) as f64,
+            b as f64 - (y / y_max).clamp(0.0, 1.0) * (b - t) as f64,
+        )
+    };
+    let grey = [0.85; 3];
+    let black = [0.0; 3];
+    for &x in fractions.iter() {
+        let (px, _) = to_px(x, 0.0);
+        canvas.line((px, t as f64), (px, b as f64), 1.0, grey);
+        let label = format!("{:.1}", x);
+        canvas.text(&label, px as usize - text_width(&label) / 2, b + 8, black);
+    }
+    let ticks = (y_max / step).round() as usize;
+    for i in 0..=ticks {
+        let v = i as f64 * step;
+        let (_, py) = to_px(0.1, v);
+        canvas.line((l as f64, py), (r as f64, py), 1.0, grey);
+        let label = if step < 0.1 {
+            format!("{v:.2}")
+        } else {
+            format!("{v:.1}")
+        };
+        canvas.text(&label, l - 10 - text_width(&label), py as usize - 5, black);
+    }
+    let title = "SHARE OF PIXELS, MOST CONFIDENT FIRST";
+    canvas.text(title, (l + r) / 2 - text_width(title) / 2, b + 30, black);
+    canvas.text("MAE (PX)", l - 40, t - 25, black);
+    for (i, (_, curve, oracle)) in curves.iter().enumerate() {
+        let colour = curve_colour(i);
+        for (values, thickness) in [(oracle, 1.0), (curve, 2.5)] {
+            let px: Vec<(f64, f64)> = fractions
+                .iter()
+                .zip(values.iter())
+                .filter(|(_, v)| v.is_finite())
+                .map(|(&x, &y)| to_px(x, y))
+                .collect();
+            for w in px.windows(2) {
+                canvas.line(w[0], w[1], thickness, colour);
+            }
+        }
+    }
+    canvas.line((l as f64, t as f64), (l as f64, b as f64), 2.0, black);
+    canvas.line((l as f64, b as f64), (r as f64, b as f64), 2.0, black);
+    // Legend in the upper left, above the curves' low start.
+    let row_h = 7 * TEXT_SCALE;
+    let legend_w = 40
+        + curves
+            .iter()
+            .map(|(n, _, _)| text_width(&n.to_uppercase()))
+            .max()
+            .unwrap_or(0);
+    let legend_h = 8 + row_h * (curves.len() + 1);
+    let (lx, ly) = (l + 12, t + 12);
+    canvas.fill_rect(lx, ly, legend_w, legend_h, [1.0; 3]);
+    canvas.rect_outline(lx, ly, legend_w, legend_h, black);
+    for (i, (name, _, _)) in curves.iter().enumerate() {
+        let y = ly + 5 + i * row_h;
+        canvas.fill_rect(lx + 6, y + 3, 22, 4, curve_colour(i));
+        canvas.text(&name.to_uppercase(), lx + 34, y, black);
+    }
+    let y = ly + 5 + curves.len() * row_h;
+    canvas.fill_rect(lx + 6, y + 4, 22, 1, black);
+    canvas.text("ORACLE (THIN)", lx + 34, y, black);
+    canvas.planes
+}
+
+/// Write the sparsification curves of every method of `report` that has a confidence (its
+/// first cue's) as an 8-bit RGB PNG, the legend naming each method with its AUSE.
+pub fn write_sparsification_plot(path: &Path, report: &crate::eval::EvalReport) -> Result<()> {
+    let with: Vec<(String, &crate::eval::Sparsification)> = report
+        .summary
+        .iter()
+        .filter_map(|s| {
+            s.sparsification
+                .first()
+                .map(|sp| (format!("{}  AUSE {:.3}", s.method, sp.ause), sp))
+        })
+        .collect();
+    let curves: Vec<(&str, &[f64], &[f64])> = with
+        .iter()
+        .map(|(n, sp)| (n.as_str(), sp.curve.as_slice(), sp.oracle.as_slice()))
+        .collect();
+    crate::imageio::write_color_png(path, &render_sparsification_plot(&curves), 8)
 }
 
 struct Canvas {
@@ -241,6 +353,17 @@ mod tests {
         let c = curve_colour(0);
         assert!((0..3).all(|k| (img[k].get(x, y) - c[k]).abs() < 1e-6));
         // The axes are black along their length.
+        assert!((t..b).all(|yy| img[0].get(l, yy) == 0.0));
+    }
+
+    #[test]
+    fn sparsification_curves_are_drawn_with_their_oracles() {
+        let curve: Vec<f64> = (1..=10).map(|i| 0.2 + 0.05 * i as f64).collect();
+        let oracle: Vec<f64> = (1..=10).map(|i| 0.07 * i as f64).collect();
+        let img = render_sparsification_plot(&[("full", &curve, &oracle)]);
+        assert_eq!((img[0].width, img[0].height), (WIDTH, HEIGHT));
+        assert!(count(&img, curve_colour(0)) > 800);
+        let (l, _, t, b) = AREA;
         assert!((t..b).all(|yy| img[0].get(l, yy) == 0.0));
     }
 

@@ -19,6 +19,7 @@ and the rest go on; the run ends with a summary and exits non-zero if any failed
 Examples:\n  \
 dme estimate fixtures/coffee.png -o map.exr\n  \
 dme estimate photo.jpg -o map.png --preview preview.png --timings\n  \
+dme estimate photo.jpg -o map.exr --confidence confidence.exr\n  \
 dme estimate photos/ -o maps/ --skip-existing                (resumable)\n  \
 dme estimate photos/ -o maps/ --shard 2/4                    (the 2nd of 4 machines)"
 )]
@@ -41,9 +42,15 @@ pub struct Args {
     /// that blurs alike) or diameter (of the circle of confusion, px).
     #[arg(long, default_value = "radius")]
     units: Units,
-    /// Also write a colour-mapped picture of the map, with a legend (.png; one input only).
+    /// Also write a colour-mapped picture of the map, with a legend (.png; one input only);
+    /// with --confidence, the confidence beside it in grey.
     #[arg(long)]
     preview: Option<PathBuf>,
+    /// Also write how far to trust each pixel of the map, in [0, 1] (1 = most trusted), in
+    /// the format its extension names (.exr, .npy; .png stores confidence × 1000). For many
+    /// photographs: an existing folder, which receives the confidences in -o's layout.
+    #[arg(long, value_name = "FILE|DIR")]
+    confidence: Option<PathBuf>,
     /// Print the time of each stage to stderr.
     #[arg(long)]
     timings: bool,
@@ -76,6 +83,11 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let options = EstimateOptions {
         pyramid: args.pyramid.options(),
+        confidence: args
+            .confidence
+            .iter()
+            .map(|_| dme::confidence::Cue::default())
+            .collect(),
         ..args.likelihood.options()
     };
     let method = args.method.unwrap_or_else(default_method);
@@ -168,6 +180,14 @@ fn plan(args: &Args, batch: bool) -> anyhow::Result<(Vec<Job>, Option<PathBuf>)>
         if args.preview.is_some() {
             bail!("--preview takes one input, not a batch");
         }
+        if let Some(c) = &args.confidence {
+            if !c.is_dir() {
+                bail!(
+                    "{}: with several inputs or a folder, --confidence must be an existing folder",
+                    c.display()
+                );
+            }
+        }
         if !args.output.is_dir() {
             let why = match args.inputs.iter().find(|p| p.is_dir()) {
                 Some(folder) => format!("the input {} is a folder", folder.display()),
@@ -205,6 +225,10 @@ fn plan(args: &Args, batch: bool) -> anyhow::Result<(Vec<Job>, Option<PathBuf>)>
             }
             dme::imageio::check_output_path(p)?;
         }
+        if let Some(c) = &args.confidence {
+            MapFormat::from_path(c)?;
+            dme::imageio::check_output_path(c)?;
+        }
         vec![Job {
             input: args.inputs[0].clone(),
             output: args.output.clone(),
@@ -222,7 +246,26 @@ fn plan(args: &Args, batch: bool) -> anyhow::Result<(Vec<Job>, Option<PathBuf>)>
     if let Some(p) = &args.preview {
         guard.check_output(p, "preview")?;
     }
+    for job in &jobs {
+        if let Some(c) = confidence_path(args, job) {
+            guard.check_output(&c, "confidence")?;
+            if MapFormat::from_path(&c)? == MapFormat::Npy {
+                guard.check_output(&dme::imageio::npy_sidecar(&c), "confidence's metadata")?;
+            }
+        }
+    }
     Ok((jobs, args.preview.clone()))
+}
+
+/// Where a job's confidence goes: the --confidence file, or in batch mode the job's map path
+/// moved from -o's folder to the --confidence folder.
+fn confidence_path(args: &Args, job: &Job) -> Option<PathBuf> {
+    let c = args.confidence.as_ref()?;
+    if !c.is_dir() {
+        return Some(c.clone());
+    }
+    let rel = job.output.strip_prefix(&args.output).unwrap_or(&job.output);
+    Some(c.join(rel))
 }
 
 /// The default method: the full method (L2oris+RTF_K+Basis) with the shipped model, else
@@ -305,7 +348,7 @@ impl RunContext<'_> {
             ..self.options.clone()
         };
         let mut levels = Vec::new();
-        let map = dme::pipeline::estimate_with_levels(
+        let dme::Estimate { map, confidence } = dme::pipeline::estimate_with_confidence(
             &image,
             self.method,
             &options,
@@ -314,16 +357,21 @@ impl RunContext<'_> {
             &mut levels,
         )
         .with_context(|| format!("{}", job.input.display()))?;
-        if let Some(dir) = job.output.parent() {
-            if !dir.as_os_str().is_empty() && !dir.is_dir() {
-                std::fs::create_dir_all(dir).with_context(|| {
-                    format!("{}: cannot create its folder", job.output.display())
-                })?;
+        let confidence_file = confidence_path(args, job);
+        for out in std::iter::once(&job.output).chain(confidence_file.as_ref()) {
+            if let Some(dir) = out.parent() {
+                if !dir.as_os_str().is_empty() && !dir.is_dir() {
+                    std::fs::create_dir_all(dir)
+                        .with_context(|| format!("{}: cannot create its folder", out.display()))?;
+                }
             }
         }
-        // The preview first: if it fails, no map claims the run succeeded.
+        // The preview and the confidence first: if they fail, no map claims the run
+        // succeeded.
         if let Some(p) = preview {
-            timings.time("preview", || dme::preview::write_preview(p, &map))?;
+            timings.time("preview", || {
+                dme::preview::write_preview_with(p, &map, confidence.first())
+            })?;
         }
         let meta = MapMetadata {
             units: args.units,
@@ -340,6 +388,15 @@ impl RunContext<'_> {
             height: map.height,
             details: details(&options, &levels),
         };
+        if let (Some(path), Some(confidence)) = (&confidence_file, confidence.first()) {
+            let meta = MapMetadata {
+                units: Units::Confidence,
+                ..meta.clone()
+            };
+            timings.time("write", || {
+                dme::imageio::write_map_with(path, confidence, &meta)
+            })?;
+        }
         timings.time("write", || {
             dme::imageio::write_map_with(&job.output, &map, &meta)
         })?;

@@ -10,8 +10,8 @@ use anyhow::{bail, Context};
 use dme::dataset::realistic::{noisy_name, space_name};
 use dme::dataset::Dataset;
 use dme::eval::{
-    condition_table, evaluate, kind_table, per_image_table, radius_table, summary_table,
-    EvalReport, Models,
+    condition_table, evaluate, kind_table, per_image_table, radius_table, sparsification_table,
+    summary_table, EvalReport, Models,
 };
 use dme::rtf::Model;
 use dme::{EstimateOptions, Method};
@@ -22,6 +22,10 @@ use dme::{EstimateOptions, Method};
 paper's Tables 6-7), the mean MAE/MSE per image kind when there are several kinds, and one \
 summary row per method (MAE mean/std, MSE mean/std as in Table 5, \
 plus the mean seconds per image). The std is the sample standard deviation (n - 1).\n\n\
+Then the confidence's sparsification table: per method, the MAE of the most confident \
+10 %, 20 %, … 100 % of each image's pixels (means over the images), the same for the oracle \
+that orders pixels by their true error, the area between the two curves (AUSE, px; 0 is \
+perfect) and the top half's MAE over the MAE of all pixels.\n\n\
 Examples:\n  dme eval --dataset synth/ --methods ml1,ml\n  \
 dme eval --dataset synth/ --split all --methods ml --window 31     (window ablation, Table 1)\n  \
 dme eval --realistic --json realistic.json\n  dme eval --realistic --noisy --methods ml,full"
@@ -109,9 +113,36 @@ pub struct Args {
     /// matched to the images by file stem.
     #[arg(long, requires = "detect")]
     masks: Option<PathBuf>,
-    /// With --detect: draw the precision-recall curves of all methods into this PNG.
-    #[arg(long, requires = "detect")]
+    /// Draw the curves into this PNG: the confidence's sparsification curves (with
+    /// --detect: the precision-recall curves) of all methods; with several sets, one file
+    /// each, NAME-clean.png, NAME-camera.png, …
+    #[arg(long)]
     plot: Option<PathBuf>,
+    /// Comma-separated cues of the confidences whose sparsification is reported, or all:
+    /// combined (what `dme estimate --confidence` writes), likelihood-2, likelihood-8,
+    /// likelihood-32, texture, precision (rtf, full), edges (full), radius, agreement, flat,
+    /// textureless, smoothness-5/9/17/33, or a product of them such as precision*texture.
+    #[arg(long, value_name = "CUES", default_value = "combined", value_parser = parse_cues)]
+    confidence_cue: CueList,
+}
+
+/// A comma-separated cue list as one argument.
+#[derive(Clone, Debug)]
+struct CueList(Vec<dme::confidence::Cue>);
+
+fn parse_cues(s: &str) -> Result<CueList, String> {
+    if s.trim() == "all" {
+        return Ok(CueList(dme::confidence::Cue::all()));
+    }
+    let cues = s
+        .split(',')
+        .filter(|p| !p.trim().is_empty())
+        .map(|p| p.parse())
+        .collect::<Result<Vec<_>, _>>()?;
+    if cues.is_empty() {
+        return Err("no cue given".into());
+    }
+    Ok(CueList(cues))
 }
 
 /// A comma-separated method list as one argument (a bare `Vec` would make clap expect many).
@@ -125,11 +156,15 @@ fn parse_method_list(s: &str) -> Result<MethodList, String> {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let options = EstimateOptions {
         pyramid: args.pyramid.options(),
+        confidence: args.confidence_cue.0.clone(),
         ..args.likelihood.options()
     };
     // Everything that can be refused is refused before the realistic set is built.
     if args.deblur {
         super::deblur::check_deblur_flags(&deblur_config(&args), "deblur-")?;
+    }
+    if args.deblur && !args.detect && args.plot.is_some() {
+        bail!("--plot draws the sparsification or (with --detect) the precision-recall curves, not deblurring results");
     }
     let (methods, models) = methods_and_models(&args)?;
     check_outputs(&args, &dataset_dirs(&args, false)?)?;
@@ -155,6 +190,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             true,
         )?;
         print_report(label, &report, args.summary_only);
+        if let Some(plot) = &args.plot {
+            let path = if sets.len() > 1 {
+                suffixed(plot, label)
+            } else {
+                plot.clone()
+            };
+            dme::apps::plot::write_sparsification_plot(&path, &report)?;
+            eprintln!("wrote {}", path.display());
+        }
         reports.push((label.clone(), report));
     }
     if let Some(path) = &args.json {
@@ -415,6 +459,12 @@ fn print_report(label: &str, report: &EvalReport, summary_only: bool) {
     }
     println!();
     print!("{}", summary_table(report));
+    let sparsification = sparsification_table(report);
+    if !sparsification.is_empty() {
+        println!();
+        println!("Confidence: MAE of the most confident share of each image's pixels:");
+        print!("{sparsification}");
+    }
     println!();
 }
 

@@ -19,7 +19,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         let format = MapFormat::from_path(path)?;
         let meta = read_map_metadata(path)?;
-        let radii = read_map(path, MapCheck::default())?;
+        let is_confidence = meta
+            .as_ref()
+            .is_some_and(|m| m.units == dme::imageio::Units::Confidence);
+        let radii = if is_confidence {
+            dme::imageio::read_confidence(path, MapCheck::default())?
+        } else {
+            read_map(path, MapCheck::default())?
+        };
         println!("{}", path.display());
         println!(
             "  format        {}",
@@ -36,10 +43,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let stats = radii.map(|r| unit.from_radius(r));
                 let (lo, hi) = stats.min_max();
                 let mean = stats.data.iter().map(|&v| v as f64).sum::<f64>() / stats.len() as f64;
-                let px = if unit == dme::imageio::Units::Sigma {
-                    "px (σ)"
-                } else {
-                    "px"
+                let px = match unit {
+                    dme::imageio::Units::Sigma => "px (σ)",
+                    dme::imageio::Units::Confidence => "(1 = most trusted)",
+                    _ => "px",
                 };
                 println!("  units         {unit}");
                 println!("  values        min {lo:.3}, mean {mean:.3}, max {hi:.3} {px}");

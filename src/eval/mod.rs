@@ -6,6 +6,9 @@ pub mod table;
 
 pub use metrics::{map_errors, mean_std, radius_bins, MapErrors, RadiusBins, RADIUS_BIN_EDGES};
 pub use runner::{
-    evaluate, EvalReport, ImageResult, KindSummary, MethodRun, MethodSummary, Models, RadiusSummary,
+    evaluate, EvalReport, ImageResult, KindSummary, MethodRun, MethodSummary, Models,
+    RadiusSummary, Sparsification,
 };
-pub use table::{condition_table, kind_table, per_image_table, radius_table, summary_table};
+pub use table::{
+    condition_table, kind_table, per_image_table, radius_table, sparsification_table, summary_table,
+};

@@ -9,7 +9,7 @@ use serde::Serialize;
 use super::metrics::{map_errors, mean_std, radius_bins, RadiusBins};
 use crate::dataset::{Dataset, Entry};
 use crate::error::{DmeError, Result};
-use crate::pipeline::{estimate, EstimateOptions, Method};
+use crate::pipeline::{estimate_with_confidence, Estimate, EstimateOptions, Method};
 use crate::rtf::Model;
 use crate::timings::Timings;
 
@@ -46,6 +46,67 @@ pub struct MethodRun {
     /// Error sums per true-radius bin (pooled into [`EvalReport::by_radius`]).
     #[serde(skip)]
     pub by_radius: RadiusBins,
+    /// How well each confidence predicts the error, in the order of
+    /// [`EvalReport::confidence`].
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub sparsification: Vec<Sparsification>,
+}
+
+/// The sparsification curve of one confidence (one image, or the mean over images):
+/// MAE of the most confident share x of the pixels, x of
+/// [`crate::confidence::SPARSIFICATION_FRACTIONS`]; the oracle's (pixels by their true error);
+/// and the area between them (AUSE, px).
+#[derive(Clone, Debug, Serialize)]
+pub struct Sparsification {
+    pub curve: Vec<f64>,
+    pub oracle: Vec<f64>,
+    pub ause: f64,
+}
+
+impl Sparsification {
+    /// The curve of `confidence` for `map` against `truth`.
+    pub fn of(
+        map: &crate::plane::Plane,
+        truth: &crate::plane::Plane,
+        confidence: &crate::plane::Plane,
+    ) -> Sparsification {
+        let errors: Vec<f32> = map
+            .data
+            .iter()
+            .zip(&truth.data)
+            .map(|(e, t)| (e - t).abs())
+            .collect();
+        let curve = crate::confidence::sparsification(&errors, &confidence.data);
+        let oracle = crate::confidence::oracle_curve(&errors);
+        let ause = crate::confidence::ause(&curve, &oracle);
+        Sparsification {
+            curve,
+            oracle,
+            ause,
+        }
+    }
+
+    /// The mean of every value over several curves (`None` when there are none).
+    pub fn mean<'a>(items: impl Iterator<Item = &'a Sparsification>) -> Option<Sparsification> {
+        let items: Vec<&Sparsification> = items.collect();
+        let first = items.first()?;
+        let n = items.len() as f64;
+        let avg = |f: &dyn Fn(&Sparsification) -> &Vec<f64>| -> Vec<f64> {
+            (0..f(first).len())
+                .map(|i| items.iter().map(|s| f(s)[i]).sum::<f64>() / n)
+                .collect()
+        };
+        Some(Sparsification {
+            curve: avg(&|s| &s.curve),
+            oracle: avg(&|s| &s.oracle),
+            ause: items.iter().map(|s| s.ause).sum::<f64>() / n,
+        })
+    }
+
+    /// MAE of the most confident half over the MAE of every pixel.
+    pub fn half_ratio(&self) -> f64 {
+        self.curve[4] / self.curve[9]
+    }
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -71,6 +132,9 @@ pub struct MethodSummary {
     pub mse_mean: f64,
     pub mse_std: f64,
     pub seconds_mean: f64,
+    /// Each confidence's sparsification curve, averaged over the images.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub sparsification: Vec<Sparsification>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -83,6 +147,9 @@ pub struct EvalReport {
     pub methods: Vec<Method>,
     /// Likelihood settings used by the ML methods (RTF models carry their own).
     pub likelihood: crate::likelihood::LikelihoodConfig,
+    /// The cues of the confidences whose sparsification is reported.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub confidence: Vec<crate::confidence::Cue>,
     pub images: Vec<ImageResult>,
     pub summary: Vec<MethodSummary>,
     /// Mean errors per image kind (uniform, piecewise, …), kinds in first-seen order.
@@ -251,6 +318,15 @@ pub fn evaluate(
                 mse_mean,
                 mse_std,
                 seconds_mean,
+                sparsification: (0..options.confidence.len())
+                    .filter_map(|c| {
+                        Sparsification::mean(
+                            images
+                                .iter()
+                                .filter_map(|im| im.runs[j].sparsification.get(c)),
+                        )
+                    })
+                    .collect(),
             }
         })
         .collect();
@@ -260,6 +336,7 @@ pub fn evaluate(
         split: split.unwrap_or("all").to_string(),
         methods: methods.to_vec(),
         likelihood: options.likelihood.clone(),
+        confidence: options.confidence.clone(),
         by_kind: group_summaries(&images, methods.len(), |im| Some(im.kind.as_str())),
         by_condition: group_summaries(&images, methods.len(), |im| im.condition.as_deref()),
         by_radius: radius_summaries(&images, methods.len()),
@@ -298,8 +375,15 @@ fn evaluate_image(
         .map(|&method| {
             let mut timings = Timings::default();
             let start = Instant::now();
-            let map = estimate(&image, method, options, models.get(method), &mut timings)
-                .map_err(|e| method_error(&image_path, method, e))?;
+            let Estimate { map, confidence } = estimate_with_confidence(
+                &image,
+                method,
+                options,
+                models.get(method),
+                &mut timings,
+                &mut Vec::new(),
+            )
+            .map_err(|e| method_error(&image_path, method, e))?;
             let seconds = start.elapsed().as_secs_f64();
             let err = map_errors(&map, &truth).map_err(|e| method_error(&image_path, method, e))?;
             Ok(MethodRun {
@@ -308,6 +392,10 @@ fn evaluate_image(
                 mse: err.mse,
                 seconds,
                 by_radius: radius_bins(&map, &truth),
+                sparsification: confidence
+                    .iter()
+                    .map(|c| Sparsification::of(&map, &truth, c))
+                    .collect(),
             })
         })
         .collect::<Result<_>>()?;

@@ -80,6 +80,52 @@ pub fn radius_table(report: &EvalReport) -> String {
     )
 }
 
+/// Rows = methods, each confidence cue then the method's oracle: MAE of the most confident
+/// 10 %, 20 %, … 100 % of the pixels (means over the images), the area between curve and
+/// oracle (AUSE), and the ratio of the top half's MAE to the MAE of all pixels. Empty without
+/// a confidence.
+pub fn sparsification_table(report: &EvalReport) -> String {
+    if report.summary.iter().all(|s| s.sparsification.is_empty()) {
+        return String::new();
+    }
+    let mut header = vec!["Method".to_string(), "Confidence".to_string()];
+    header.extend(
+        crate::confidence::SPARSIFICATION_FRACTIONS
+            .iter()
+            .map(|x| format!("{:.0} %", 100.0 * x)),
+    );
+    header.extend(["AUSE".to_string(), "50 %/all".to_string()]);
+    let cells = |name: &str, cue: &str, curve: &[f64], ause: String, ratio: f64| -> Vec<String> {
+        [name.to_string(), cue.to_string()]
+            .into_iter()
+            .chain(curve.iter().map(|v| format!("{v:.3}")))
+            .chain([ause, format!("{ratio:.2}")])
+            .collect()
+    };
+    let mut rows = Vec::new();
+    for s in &report.summary {
+        for (sp, cue) in s.sparsification.iter().zip(&report.confidence) {
+            rows.push(cells(
+                &s.paper_name,
+                &cue.to_string(),
+                &sp.curve,
+                format!("{:.3}", sp.ause),
+                sp.half_ratio(),
+            ));
+        }
+        if let Some(sp) = s.sparsification.first() {
+            rows.push(cells(
+                &s.paper_name,
+                "oracle",
+                &sp.oracle,
+                "0".to_string(),
+                sp.oracle[4] / sp.oracle[9],
+            ));
+        }
+    }
+    markdown(&header, &rows)
+}
+
 /// A table whose first column is `first` (one label per row) and whose other columns are the
 /// report's methods, one cell each.
 fn method_columns(
@@ -135,6 +181,7 @@ mod tests {
             mse,
             seconds: 0.5,
             by_radius: Default::default(),
+            sparsification: Vec::new(),
         };
         let report = EvalReport {
             dataset: "d".into(),
@@ -142,6 +189,7 @@ mod tests {
             split: "test".into(),
             methods: vec![Method::Ml1, Method::Ml],
             likelihood: Default::default(),
+            confidence: vec![crate::confidence::Cue::Combined],
             images: vec![ImageResult {
                 id: "0001".into(),
                 kind: "uniform".into(),
@@ -157,6 +205,11 @@ mod tests {
                 mse_mean: 0.2,
                 mse_std: 0.0,
                 seconds_mean: 0.5,
+                sparsification: vec![crate::eval::Sparsification {
+                    curve: (1..=10).map(|i| 0.03 * i as f64).collect(),
+                    oracle: (1..=10).map(|i| 0.01 * i as f64 * i as f64 * 0.3).collect(),
+                    ause: 0.05,
+                }],
             }],
             by_kind: vec![KindSummary {
                 kind: "uniform".into(),
@@ -187,6 +240,10 @@ mod tests {
             r.contains("| < 1 (25 %)      | 0.400/+0.400 | 0.350/-0.050 |"),
             "{r}"
         );
+        let sp = sparsification_table(&report);
+        assert!(sp.contains("| ML_2oris | combined   | 0.030 "), "{sp}");
+        assert!(sp.contains("| 0.050 | 0.50 "), "{sp}");
+        assert_eq!(sp.lines().count(), 4, "{sp}");
         let k = kind_table(&report);
         assert!(
             k.contains("| uniform (1) | 0.441/0.276 | 0.300/0.200"),

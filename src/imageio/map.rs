@@ -58,12 +58,15 @@ pub enum Units {
     Sigma,
     /// Diameter of the circle of confusion, in pixels (2r).
     Diameter,
+    /// Not a length: how far each pixel of a map is to be trusted, in [0, 1]
+    /// (`dme estimate --confidence`).
+    Confidence,
 }
 
 impl Units {
     pub fn from_radius(self, r: f32) -> f32 {
         match self {
-            Units::Radius => r,
+            Units::Radius | Units::Confidence => r,
             Units::Diameter => 2.0 * r,
             Units::Sigma => {
                 let top = crate::psf::radius_to_sigma(6.0);
@@ -78,7 +81,7 @@ impl Units {
 
     pub fn to_radius(self, v: f32) -> f32 {
         match self {
-            Units::Radius => v,
+            Units::Radius | Units::Confidence => v,
             Units::Diameter => 0.5 * v,
             Units::Sigma => {
                 let top = crate::psf::radius_to_sigma(6.0);
@@ -112,6 +115,7 @@ impl std::fmt::Display for Units {
             Units::Radius => "radius",
             Units::Sigma => "sigma",
             Units::Diameter => "diameter",
+            Units::Confidence => "confidence",
         })
     }
 }
@@ -365,12 +369,54 @@ pub fn read_map(path: &Path, check: MapCheck) -> Result<Plane> {
                     ),
                 ));
             }
+            if meta.units == Units::Confidence {
+                return Err(DmeError::input(
+                    path,
+                    "holds a confidence in [0, 1] (dme estimate --confidence), not a defocus map",
+                ));
+            }
             map.map(|v| meta.units.to_radius(v))
         }
         None => map,
     };
     check_radii(path, &map)?;
     Ok(map)
+}
+
+/// Read a confidence written by `dme estimate --confidence` (same formats as a map), checked:
+/// its metadata, when it has some, says it is a confidence, and every value is in [0, 1].
+pub fn read_confidence(path: &Path, check: MapCheck) -> Result<Plane> {
+    let format = MapFormat::from_path(path)
+        .map_err(|_| DmeError::input(path, "unknown extension (.exr, .png, .npy)"))?;
+    let plane = match format {
+        MapFormat::Exr => read_exr_checked(path, check)?,
+        MapFormat::Npy => read_npy(path, check)?,
+        MapFormat::Png16 => read_png_map(path, check)?,
+    };
+    if let Some(meta) = read_map_metadata(path)? {
+        if meta.units != Units::Confidence {
+            return Err(DmeError::input(
+                path,
+                format!("holds a map of {}, not a confidence", meta.units),
+            ));
+        }
+    }
+    if let Some(i) = plane
+        .data
+        .iter()
+        .position(|v| !(v.is_finite() && (0.0..=1.0).contains(v)))
+    {
+        return Err(DmeError::input(
+            path,
+            format!(
+                "value {} at pixel ({}, {}) is not a confidence in [0, 1]",
+                plane.data[i],
+                i % plane.width,
+                i / plane.width
+            ),
+        ));
+    }
+    Ok(plane)
 }
 
 /// Refuse a map holding a value that is not a radius, naming the first such pixel.

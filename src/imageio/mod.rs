@@ -18,8 +18,8 @@ pub use atomic::{check_output_path, remove_in_progress_on_interrupt, write_atomi
 pub use guard::Protected;
 pub use limits::{ReadOptions, DEFAULT_MAX_PIXELS};
 pub use map::{
-    check_radii, npy_sidecar, read_exr, read_map, read_map_metadata, write_exr, write_map,
-    write_map_with, write_npy, MapCheck, MapFormat, MapMetadata, Units, MAX_MAP_RADIUS,
+    check_radii, npy_sidecar, read_confidence, read_exr, read_map, read_map_metadata, write_exr,
+    write_map, write_map_with, write_npy, MapCheck, MapFormat, MapMetadata, Units, MAX_MAP_RADIUS,
     MIN_MAP_RADIUS, PNG_MAP_SCALE,
 };
 pub use photo::{
