@@ -89,6 +89,24 @@ impl Cue {
         )
     }
 
+    /// Whether the cue reads the likelihood (its spread or its reading), directly or as the
+    /// fallback of a single cue an estimate may lack.
+    pub fn needs_likelihood(self) -> bool {
+        let own = |c: Cue| {
+            !matches!(
+                c,
+                Cue::Texture | Cue::Radius | Cue::Smoothness(_) | Cue::Textureless
+            )
+        };
+        match self {
+            Cue::Combined => Cue::product(&COMBINED).needs_likelihood(),
+            Cue::Product(bits) => Cue::simple().into_iter().enumerate().any(|(i, c)| {
+                bits & (1 << i) != 0 && matches!(c, Cue::Likelihood(_) | Cue::Agreement | Cue::Flat)
+            }),
+            c => own(c),
+        }
+    }
+
     /// Every named cue, for `--help` and comparisons.
     pub fn all() -> Vec<Cue> {
         std::iter::once(Cue::Combined)
@@ -437,6 +455,8 @@ mod tests {
         for cue in Cue::all() {
             assert_eq!(cue.to_string().parse::<Cue>(), Ok(cue));
         }
+        assert!(!Cue::Combined.needs_likelihood() && !Cue::Texture.needs_likelihood());
+        assert!(Cue::Precision.needs_likelihood() && Cue::Likelihood(0).needs_likelihood());
         let product: Cue = "texture*radius".parse().unwrap();
         assert_eq!(product.to_string(), "texture*radius");
         let p = cues.confidence(product, &map);

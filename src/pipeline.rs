@@ -302,10 +302,13 @@ fn estimate_whole(
         }
         _ => {
             let map = estimate_map(image, method, options, model, timings)?;
-            // The edge methods have no likelihood of their own: read the two-orientation one.
-            let feature = ml_feature(image, Method::Ml, options, timings)?;
-            cues.spread = feature.spread;
-            cues.ml = feature.radii.into_iter().next();
+            // The edge methods have no likelihood of their own: read the two-orientation one
+            // when a cue needs it.
+            if options.confidence.iter().any(|c| c.needs_likelihood()) {
+                let feature = ml_feature(image, Method::Ml, options, timings)?;
+                cues.spread = feature.spread;
+                cues.ml = feature.radii.into_iter().next();
+            }
             map
         }
     };
