@@ -166,7 +166,7 @@ pub fn render_sparsification_plot(curves: &[(&str, &[f64], &[f64])]) -> [Plane; 
         };
         canvas.text(&label, l - 10 - text_width(&label), py as usize - 5, black);
     }
-    let title = "SHARE OF PIXELS, MOST CONFIDENT FIRST";
+    let title = "SHARE OF PIXELS KEPT (MOST CONFIDENT FIRST)";
     canvas.text(title, (l + r) / 2 - text_width(title) / 2, b + 30, black);
     canvas.text("MAE (PX)", l - 40, t - 25, black);
     for (i, (_, curve, oracle)) in curves.iter().enumerate() {
