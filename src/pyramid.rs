@@ -265,6 +265,28 @@ pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
     mut estimate_level: impl FnMut(&Plane, usize, Option<&Plane>) -> std::result::Result<Plane, E>,
     reports: &mut Vec<LevelReport>,
 ) -> std::result::Result<Plane, E> {
+    estimate_pyramid_with_confidence(
+        image,
+        options,
+        |level, k, needed| estimate_level(level, k, needed).map(|m| (m, Vec::new())),
+        reports,
+    )
+    .map(|(map, _)| map)
+}
+
+/// [`estimate_pyramid`] where every level also returns confidence planes (in [0, 1], the same
+/// number at every level): they are fused with the maps' weights and brought back to
+/// `image`'s size, so each pixel's confidence is that of the levels its radius was read from.
+pub fn estimate_pyramid_with_confidence<E: From<crate::error::DmeError>>(
+    image: &Plane,
+    options: &PyramidOptions,
+    mut estimate_level: impl FnMut(
+        &Plane,
+        usize,
+        Option<&Plane>,
+    ) -> std::result::Result<(Plane, Vec<Plane>), E>,
+    reports: &mut Vec<LevelReport>,
+) -> std::result::Result<(Plane, Vec<Plane>), E> {
     let work = match options.work_pixels {
         Some(px) if image.len() as u64 > px => reduce_to(image, px),
         _ => image.clone(),
@@ -278,7 +300,7 @@ pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
     // Coarsest level first, whole. `evidence` is how much of each pixel's value some level
     // read inside its range (1) rather than at its top, where it saturates (0).
     let top = levels.len() - 1;
-    let mut fused = estimate_level(&levels[top], top, None)?;
+    let (mut fused, mut confidence) = estimate_level(&levels[top], top, None)?;
     let mut evidence = fused.map(fine_weight);
     reports.push(LevelReport {
         level: top,
@@ -291,6 +313,10 @@ pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
         // The map so far, at level k's size and in its pixels.
         let coarse_map = resample(&fused, level.width, level.height).map(|r| 2.0 * r);
         let coarse_evidence = resample(&evidence, level.width, level.height);
+        let coarse_conf: Vec<Plane> = confidence
+            .iter()
+            .map(|c| resample(c, level.width, level.height))
+            .collect();
         let settled = |c: f32, e: f32| e >= 1.0 && c >= SKIP_ABOVE;
         let needed = Plane::from_vec(
             level.width,
@@ -312,34 +338,56 @@ pub fn estimate_pyramid<E: From<crate::error::DmeError>>(
         if share == 0.0 {
             fused = coarse_map;
             evidence = coarse_evidence;
+            confidence = coarse_conf;
             continue;
         }
-        let fine = estimate_level(level, k, Some(&needed))?;
-        let mut next_evidence = Vec::with_capacity(level.len());
-        let next: Vec<f32> = (0..level.len())
+        let (fine, fine_conf) = estimate_level(level, k, Some(&needed))?;
+        // Per pixel: the weight of level k's reading, and the evidence of the result.
+        let (fine_share, next_evidence): (Vec<f32>, Vec<f32>) = (0..level.len())
             .map(|i| {
                 let (c, e, f) = (coarse_map.data[i], coarse_evidence.data[i], fine.data[i]);
                 if settled(c, e) {
-                    next_evidence.push(1.0);
-                    return c;
+                    return (0.0, 1.0);
                 }
                 let wc = e * coarse_weight(c);
-                next_evidence.push((1.0 - wc) * fine_weight(f).max(e) + wc * e);
-                (1.0 - wc) * f + wc * c
+                (1.0 - wc, (1.0 - wc) * fine_weight(f).max(e) + wc * e)
             })
+            .unzip();
+        let blend = |coarse: &Plane, fine: &Plane| {
+            Plane::from_vec(
+                level.width,
+                level.height,
+                fine_share
+                    .iter()
+                    .zip(coarse.data.iter().zip(&fine.data))
+                    .map(|(&w, (&cv, &fv))| w * fv + (1.0 - w) * cv)
+                    .collect(),
+            )
+        };
+        confidence = coarse_conf
+            .iter()
+            .zip(&fine_conf)
+            .map(|(cc, fc)| blend(cc, fc))
             .collect();
-        fused = Plane::from_vec(level.width, level.height, next);
+        fused = blend(&coarse_map, &fine);
         evidence = Plane::from_vec(level.width, level.height, next_evidence);
     }
     if (fused.width, fused.height) == (image.width, image.height) {
-        return Ok(fused);
+        return Ok((fused, confidence));
     }
     // Back to the photograph's size: radii scale with it, edges follow the photograph.
     let scale = image.width as f32 / fused.width as f32;
     let up = resample(&fused, image.width, image.height).map(|r| r * scale);
     let r = (2.0 * scale).ceil() as usize;
     let refined = guided_filter(image, &up, r.max(1), 1e-4);
-    Ok(refined.map(|v| v.max(crate::imageio::MIN_MAP_RADIUS)))
+    let confidence = confidence
+        .iter()
+        .map(|c| resample(c, image.width, image.height).map(|v| v.clamp(0.0, 1.0)))
+        .collect();
+    Ok((
+        refined.map(|v| v.max(crate::imageio::MIN_MAP_RADIUS)),
+        confidence,
+    ))
 }
 
 /// The pyramid's map without a need mask (for tests and callers that read every level).
