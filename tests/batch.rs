@@ -131,3 +131,16 @@ fn batch_flags_are_refused_for_one_photograph() {
         );
     }
 }
+
+#[test]
+fn info_on_a_file_that_is_not_a_map_says_so() {
+    let t = tempfile::tempdir().unwrap();
+    let p = t.path().join("model.rtf");
+    std::fs::write(&p, b"not a map").unwrap();
+    let o = dme().arg("info").arg(&p).output().unwrap();
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("model.rtf") && e.contains("not a map"), "{e}");
+    assert!(!e.contains("write"), "{e}");
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+}

@@ -17,7 +17,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if k > 0 {
             println!();
         }
-        let format = MapFormat::from_path(path)?;
+        // Only a map's formats can be read here; say so as a reading error, not a writing one.
+        let format = MapFormat::from_path(path).map_err(|_| {
+            anyhow::anyhow!(
+                "{}: not a map (dme info reads .exr, .png or .npy maps)",
+                path.display()
+            )
+        })?;
         let meta = read_map_metadata(path)?;
         let is_confidence = meta
             .as_ref()
