@@ -51,15 +51,7 @@ fn block_sigma(img: &Plane, x0: usize, y0: usize) -> (f64, usize) {
             if x % 8 == 0 || x % 8 == 7 {
                 continue;
             }
-            let g = |dx: isize, dy: isize| {
-                img.get((x as isize + dx) as usize, (y as isize + dy) as usize) as f64
-            };
-            let v = g(-1, -1) - 2.0 * g(0, -1) + g(1, -1) - 2.0 * g(-1, 0) + 4.0 * g(0, 0)
-                - 2.0 * g(1, 0)
-                + g(-1, 1)
-                - 2.0 * g(0, 1)
-                + g(1, 1);
-            sum += v.abs();
+            sum += super::noise::immerkaer_at(img, x, y).abs();
             n += 1;
         }
     }

@@ -8,20 +8,24 @@ pub const BLOCK: usize = 16;
 pub const PERCENTILE: f64 = 0.10;
 pub const FLOOR: f32 = 1e-3;
 
+/// Immerkær's Laplacian-difference operator M at an interior pixel (x, y).
+#[inline]
+pub(crate) fn immerkaer_at(img: &Plane, x: usize, y: usize) -> f64 {
+    let g = |dx: isize, dy: isize| {
+        img.get((x as isize + dx) as usize, (y as isize + dy) as usize) as f64
+    };
+    g(-1, -1) - 2.0 * g(0, -1) + g(1, -1) - 2.0 * g(-1, 0) + 4.0 * g(0, 0) - 2.0 * g(1, 0)
+        + g(-1, 1)
+        - 2.0 * g(0, 1)
+        + g(1, 1)
+}
+
 /// Immerkær's σ over the interior of one block `[x0, x0+w) × [y0, y0+h)` (w, h ≥ 3).
 fn immerkaer(img: &Plane, x0: usize, y0: usize, w: usize, h: usize) -> f64 {
     let mut sum = 0.0f64;
     for y in y0 + 1..y0 + h - 1 {
         for x in x0 + 1..x0 + w - 1 {
-            let g = |dx: isize, dy: isize| {
-                img.get((x as isize + dx) as usize, (y as isize + dy) as usize) as f64
-            };
-            let v = g(-1, -1) - 2.0 * g(0, -1) + g(1, -1) - 2.0 * g(-1, 0) + 4.0 * g(0, 0)
-                - 2.0 * g(1, 0)
-                + g(-1, 1)
-                - 2.0 * g(0, 1)
-                + g(1, 1);
-            sum += v.abs();
+            sum += immerkaer_at(img, x, y).abs();
         }
     }
     (std::f64::consts::PI / 2.0).sqrt() * sum / (6.0 * (w - 2) as f64 * (h - 2) as f64)
