@@ -69,6 +69,12 @@ pub fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(_) if dme::imageio::atomic::interrupted() => {
+            // The handler is removing the partial outputs and ends the process with 130 when
+            // done; returning now would cut that short.
+            std::thread::sleep(std::time::Duration::from_secs(30));
+            ExitCode::from(130)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

@@ -46,11 +46,20 @@ pub fn remove_in_progress() {
     }
 }
 
+static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Whether an interrupt is being handled: work failing meanwhile (its files removed under
+/// it) is the interrupt's doing, and the command ends as interrupted, not as failed.
+pub fn interrupted() -> bool {
+    INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst)
+}
+
 /// On SIGINT or SIGTERM, remove what is in progress and exit with status 130, so an
 /// interrupted command leaves neither a partial output nor a hidden temporary file.
 pub fn remove_in_progress_on_interrupt() {
     // A second installation (tests call this more than once) is refused by ctrlc; harmless.
     let _ = ctrlc::set_handler(|| {
+        INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst);
         remove_in_progress();
         eprintln!("interrupted: partial outputs removed");
         std::process::exit(130);
