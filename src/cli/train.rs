@@ -188,10 +188,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         train.len(),
         val.len()
     );
-    let bar = ProgressBar::new_spinner().with_style(
-        ProgressStyle::with_template("{spinner} [{elapsed}] {msg}").expect("valid template"),
+    // One bar per stage (or cross-fitting model), a step per growth round: the rounds cost about
+    // the same (every round solves on all pixels and searches splits on the same samples), so
+    // the rate gives a fair ETA.
+    let bar = ProgressBar::new(1).with_style(
+        ProgressStyle::with_template("{msg} {bar:30} round {pos}/{len} [{elapsed}<{eta}]")
+            .expect("valid template"),
     );
+    let mut current: Option<(usize, Option<usize>)> = None;
     let mut progress = |ev: &rtf::TrainEvent| {
+        if current != Some((ev.stage, ev.fold)) {
+            // The first stage's clock started with the training; later ones start now.
+            if current.is_some() {
+                bar.reset();
+            }
+            current = Some((ev.stage, ev.fold));
+            bar.set_length(ev.rounds as u64 + 1);
+        }
+        bar.set_position(ev.round as u64 + 1);
         let who = match ev.fold {
             Some(f) => format!("stage {} (fold {f})", ev.stage + 1),
             None => format!("stage {}", ev.stage + 1),
@@ -209,9 +223,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             bar.println(line);
         }
-        bar.set_message(format!("{who} depth {}/{}", ev.round, ev.rounds));
+        bar.set_message(who);
     };
     let t0 = Instant::now();
+    bar.reset();
     let (model, report) = match &base {
         Some(base) => rtf::train_on_top(base, &cfg, train, val, &mut progress)?,
         None => rtf::train(&cfg, train, val, &mut progress)?,

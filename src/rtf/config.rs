@@ -82,6 +82,9 @@ pub struct TrainConfig {
     pub min_samples_pairwise: usize,
     /// Fraction of pixels whose factors feed the split statistics.
     pub split_sample_rate: f32,
+    /// Most of those samples one leaf's split search reads (0: all); larger leaves are thinned
+    /// evenly (docs/DESIGN.md §5).
+    pub split_samples_per_leaf: usize,
     /// L-BFGS iterations before each growth, and in the last round of a stage.
     pub lbfgs_iterations: usize,
     pub lbfgs_final_iterations: usize,
@@ -106,6 +109,7 @@ impl Default for TrainConfig {
             min_samples_unary: 16,
             min_samples_pairwise: 64,
             split_sample_rate: 0.03,
+            split_samples_per_leaf: 0,
             lbfgs_iterations: 4,
             lbfgs_final_iterations: 15,
             lbfgs_memory: 10,

@@ -344,6 +344,9 @@ impl System {
 
 /// Accumulate ∂ℓ/∂θ of one image into `grad[t]` (leaves × param_dim, f64) from the solution μ
 /// and the adjoint λ: ∂ℓ/∂W_F += λ_F b_Fᵀ, ∂ℓ/∂Q_F += −sym(λ_F μ_Fᵀ).
+///
+/// Each term is the f32 product [`factor_gradient`] forms, added in f64 factor by factor in
+/// raster order, so the sums are that loop's bit for bit.
 pub fn accumulate_gradient(
     layout: &FactorLayout,
     inputs: &FactorInputs,
@@ -351,24 +354,51 @@ pub fn accumulate_gradient(
     lambda: &[f32],
     grad: &mut [Vec<f64>],
 ) {
+    let maps: Vec<&[f32]> = inputs.basis_maps.iter().map(|m| &m.data[..]).collect();
+    // The basis-map count as a constant, as in `assemble`: the per-factor loops unroll.
+    match maps.len() {
+        0 => accumulate_with::<0>(layout, inputs, mu, lambda, grad, &maps),
+        1 => accumulate_with::<1>(layout, inputs, mu, lambda, grad, &maps),
+        2 => accumulate_with::<2>(layout, inputs, mu, lambda, grad, &maps),
+        3 => accumulate_with::<3>(layout, inputs, mu, lambda, grad, &maps),
+        4 => accumulate_with::<4>(layout, inputs, mu, lambda, grad, &maps),
+        5 => accumulate_with::<5>(layout, inputs, mu, lambda, grad, &maps),
+        6 => accumulate_with::<6>(layout, inputs, mu, lambda, grad, &maps),
+        m => panic!("{m} basis maps (at most 6 are supported)"),
+    }
+}
+
+fn accumulate_with<const M: usize>(
+    layout: &FactorLayout,
+    inputs: &FactorInputs,
+    mu: &[f32],
+    lambda: &[f32],
+    grad: &mut [Vec<f64>],
+    maps: &[&[f32]],
+) {
     let (w, h) = (inputs.width, inputs.height);
-    let maps = inputs.basis_maps;
-    let mut contrib: Vec<f32> = Vec::new();
-    for t in 0..layout.types() {
-        let pd = layout.param_dim(t);
-        contrib.resize(pd, 0.0);
+    let maps: &[&[f32]; M] = maps.try_into().expect("M basis maps");
+    assert_eq!(layout.basis_maps, M);
+    // Unary: [λ, λ·M_j…, −λμ].
+    {
+        let pd = 2 + M;
+        let g = &mut grad[0];
+        for (p, &leaf) in inputs.leaves[0][..w * h].iter().enumerate() {
+            let lp = lambda[p];
+            let row = &mut g[leaf as usize * pd..][..pd];
+            row[0] += lp as f64;
+            for j in 0..M {
+                row[1 + j] += (lp * maps[j][p]) as f64;
+            }
+            row[1 + M] += (-lp * mu[p]) as f64;
+        }
+    }
+    // Pairwise (p, q): [λ_p b, λ_q b, −λ_p μ_p, −(λ_p μ_q + λ_q μ_p), −λ_q μ_q], b = [1, M(p)…, M(q)…].
+    let bd = 1 + 2 * M;
+    let pd = 2 * bd + 3;
+    for t in 1..layout.types() {
         let g = &mut grad[t];
         let lv = &inputs.leaves[t];
-        if t == 0 {
-            for p in 0..w * h {
-                factor_gradient(layout, t, maps, mu, lambda, p, p, &mut contrib);
-                let base = lv[p] as usize * pd;
-                for (gi, &ci) in g[base..base + pd].iter_mut().zip(&contrib) {
-                    *gi += ci as f64;
-                }
-            }
-            continue;
-        }
         let (dx, dy) = layout.offsets[t];
         let (x0, x1, y0, y1) = anchor_range(dx, dy, w, h);
         let shift = dy as isize * w as isize + dx as isize;
@@ -376,11 +406,21 @@ pub fn accumulate_gradient(
             for x in x0..x1 {
                 let p = y * w + x;
                 let q = (p as isize + shift) as usize;
-                factor_gradient(layout, t, maps, mu, lambda, p, q, &mut contrib);
-                let base = lv[p] as usize * pd;
-                for (gi, &ci) in g[base..base + pd].iter_mut().zip(&contrib) {
-                    *gi += ci as f64;
+                let (lp, lq) = (lambda[p], lambda[q]);
+                let (mp, mq) = (mu[p], mu[q]);
+                let row = &mut g[lv[p] as usize * pd..][..pd];
+                row[0] += lp as f64;
+                row[bd] += lq as f64;
+                for j in 0..M {
+                    let (bp, bq) = (maps[j][p], maps[j][q]);
+                    row[1 + j] += (lp * bp) as f64;
+                    row[1 + M + j] += (lp * bq) as f64;
+                    row[bd + 1 + j] += (lq * bp) as f64;
+                    row[bd + 1 + M + j] += (lq * bq) as f64;
                 }
+                row[2 * bd] += (-lp * mp) as f64;
+                row[2 * bd + 1] += (-(lp * mq + lq * mp)) as f64;
+                row[2 * bd + 2] += (-lq * mq) as f64;
             }
         }
     }

@@ -3,16 +3,23 @@
 //! rises, which the growth rounds rely on.
 
 /// Minimise `f` from `x` for at most `iterations` steps; `f` returns (value, gradient);
-/// `project` maps a point onto the feasible set. Returns the final value.
+/// `project` maps a point onto the feasible set; `start`, when known, is `f` at the (feasible)
+/// `x`. Returns the final value.
 pub fn minimize(
     x: &mut Vec<f64>,
     iterations: usize,
     memory: usize,
+    start: Option<(f64, Vec<f64>)>,
     mut f: impl FnMut(&[f64]) -> (f64, Vec<f64>),
     project: impl Fn(&mut [f64]),
 ) -> f64 {
-    project(x);
-    let (mut fx, mut g) = f(x);
+    let (mut fx, mut g) = match start {
+        Some(s) => s,
+        None => {
+            project(x);
+            f(x)
+        }
+    };
     let mut hist: Vec<(Vec<f64>, Vec<f64>, f64)> = Vec::new(); // (s, y, 1/sᵀy)
     let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>();
     let mut k = 0;
@@ -107,11 +114,11 @@ mod tests {
             (v, g)
         };
         let mut x = vec![-1.2, 1.0];
-        let v = minimize(&mut x, 200, 8, f, |_| {});
+        let v = minimize(&mut x, 200, 8, None, f, |_| {});
         assert!(v < 1e-8, "{v} at {x:?}");
         // With the bound b ≤ 0.5 the optimum moves onto the bound.
         let mut x = vec![-1.2, 0.0];
-        let v = minimize(&mut x, 300, 8, f, |x| x[1] = x[1].min(0.5));
+        let v = minimize(&mut x, 300, 8, None, f, |x| x[1] = x[1].min(0.5));
         assert!(x[1] <= 0.5 && (x[1] - 0.5).abs() < 1e-3, "{x:?} {v}");
     }
 }

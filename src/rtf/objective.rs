@@ -131,6 +131,40 @@ pub fn evaluate(
     }
 }
 
+/// ∂loss/∂params at the μ and λ stored in `images`, with no solve: after a growth step the
+/// children of a split leaf inherit its parameters, so the system, μ and λ of the last
+/// evaluation still hold and only the gradient's partition into leaves is new. Summed as
+/// [`evaluate`] sums it.
+pub fn gradient_at_stored_solution(
+    images: &[ImageState],
+    layout: &FactorLayout,
+    params: &[Vec<f32>],
+) -> Vec<Vec<f64>> {
+    let partials: Vec<Vec<Vec<f64>>> = images
+        .par_chunks(CHUNK)
+        .map(|chunk| {
+            let mut grad: Vec<Vec<f64>> = params.iter().map(|p| vec![0.0f64; p.len()]).collect();
+            for img in chunk {
+                accumulate_gradient(
+                    layout,
+                    &img.factor_inputs(),
+                    &img.mu,
+                    &img.lambda,
+                    &mut grad,
+                );
+            }
+            grad
+        })
+        .collect();
+    let mut gradient: Vec<Vec<f64>> = params.iter().map(|p| vec![0.0f64; p.len()]).collect();
+    for g in partials {
+        for (a, b) in gradient.iter_mut().zip(g) {
+            a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+        }
+    }
+    gradient
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

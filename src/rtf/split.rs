@@ -26,6 +26,8 @@ pub struct SplitSettings {
     pub min_samples_unary: usize,
     pub min_samples_pairwise: usize,
     pub sample_rate: f32,
+    /// Most samples a leaf's split search reads (0: all); a larger leaf is thinned evenly.
+    pub samples_per_leaf: usize,
     pub lambda_min: f32,
     pub lambda_max: f32,
     pub channels: usize,
@@ -96,10 +98,41 @@ pub fn best_splits(
             }
             let theta = &tree.params[leaf * pd..][..pd];
             let rng_seed = mix(s.seed ^ mix(((t as u64) << 40) ^ (leaf as u64) ^ 0xA5A5));
-            best_split_of_leaf(images, &ls, theta, t == 0, pd, min_sampled, rng_seed, s)
-                .map(|test| (leaf as u32, test))
+            let (ls, kept) = thin(ls, pd, s.samples_per_leaf);
+            let min_sampled = ((min_sampled as f64 * kept).ceil() as usize).max(2);
+            let rate = s.sample_rate as f64 * kept;
+            best_split_of_leaf(
+                images,
+                &ls,
+                theta,
+                t == 0,
+                pd,
+                min_sampled,
+                rate,
+                rng_seed,
+                s,
+            )
+            .map(|test| (leaf as u32, test))
         })
         .collect()
+}
+
+/// Every k-th sample of a leaf with more than `cap` (k = ⌈n / cap⌉), and the share kept. The
+/// root's split statistics are as well estimated from a few thousand samples as from the
+/// hundreds of thousands a large dataset gives it; the deep rounds' small leaves are kept whole.
+fn thin(ls: LeafSamples, pd: usize, cap: usize) -> (LeafSamples, f64) {
+    let n = ls.at.len();
+    if cap == 0 || n <= cap {
+        return (ls, 1.0);
+    }
+    let stride = n.div_ceil(cap);
+    let at: Vec<(u32, u32)> = ls.at.iter().step_by(stride).copied().collect();
+    let mut grads = Vec::with_capacity(at.len() * pd);
+    for k in (0..n).step_by(stride) {
+        grads.extend_from_slice(&ls.grads[k * pd..(k + 1) * pd]);
+    }
+    let kept = at.len() as f64 / n as f64;
+    (LeafSamples { at, grads }, kept)
 }
 
 /// ‖P(θ − G) − θ‖² for one side of a split.
@@ -130,12 +163,13 @@ fn best_split_of_leaf(
     unary: bool,
     pd: usize,
     min_sampled: usize,
+    sample_rate: f64,
     rng_seed: u64,
     s: &SplitSettings,
 ) -> Option<SplitTest> {
     let mut rng = ChaCha8Rng::seed_from_u64(rng_seed);
     let n = ls.at.len();
-    let inv_rate = 1.0 / s.sample_rate as f64;
+    let inv_rate = 1.0 / sample_rate;
     let mut values = vec![0.0f32; n];
     let mut buf = vec![0.0f32; pd];
     let nb = s.thresholds + 1;

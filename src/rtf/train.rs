@@ -10,7 +10,7 @@ use super::config::{RtfConfig, TrainConfig};
 use super::data::{basis_map_count, stage_inputs, BaseInputs, StageInputs};
 use super::factors::{project_leaf, FactorLayout};
 use super::lbfgs;
-use super::objective::{evaluate, ImageState};
+use super::objective::{evaluate, gradient_at_stored_solution, ImageState};
 use super::split::{apply_splits, best_splits, mix, SplitSettings};
 use super::tree::Tree;
 use super::{Model, Stage};
@@ -326,6 +326,7 @@ fn optimise_leaves(
     trees: &mut [Tree],
     images: &mut [ImageState],
     iterations: usize,
+    start: Option<(f64, Vec<f64>)>,
 ) {
     let mut x = flatten(trees);
     let tol = cfg.train.cg_tolerance;
@@ -335,6 +336,7 @@ fn optimise_leaves(
         &mut x,
         iterations,
         cfg.train.lbfgs_memory,
+        start,
         |x| {
             let params = unflatten(x, &shape);
             let ev = evaluate(images, layout, &params, tol, maxit, true);
@@ -388,13 +390,16 @@ fn train_stage(
     let mut best: Option<(f64, Vec<Tree>, usize, f64)> = None;
     let stage_seed =
         mix(mix(cfg.train.seed) ^ (stage as u64) << 8 ^ fold.map_or(0, |f| f as u64 + 1));
+    // The objective where the last round ended, after its growth step (see
+    // `gradient_at_stored_solution`): the next round's L-BFGS starts from it without a solve.
+    let mut start: Option<(f64, Vec<f64>)> = None;
     for round in 0..=depth {
         let iters = if round == depth {
             cfg.train.lbfgs_final_iterations
         } else {
             cfg.train.lbfgs_iterations
         };
-        optimise_leaves(cfg, &layout, &mut trees, &mut tr, iters);
+        optimise_leaves(cfg, &layout, &mut trees, &mut tr, iters, start.take());
         let params: Vec<Vec<f32>> = trees.iter().map(|t| t.params.clone()).collect();
         // A tight solve: the reported loss, and μ, λ for the split statistics.
         let ev = evaluate(&mut tr, &layout, &params, tol, maxit, true);
@@ -429,6 +434,7 @@ fn train_stage(
             min_samples_unary: cfg.train.min_samples_unary,
             min_samples_pairwise: cfg.train.min_samples_pairwise,
             sample_rate: cfg.train.split_sample_rate,
+            samples_per_leaf: cfg.train.split_samples_per_leaf,
             lambda_min: cfg.lambda_min,
             lambda_max: cfg.lambda_max,
             channels,
@@ -443,6 +449,9 @@ fn train_stage(
         for (t, s) in splits.iter().enumerate() {
             apply_splits(&mut trees[t], t, s, &mut [&mut tr, &mut va]);
         }
+        let params: Vec<Vec<f32>> = trees.iter().map(|t| t.params.clone()).collect();
+        let g = gradient_at_stored_solution(&tr, &layout, &params);
+        start = Some((ev.loss, g.into_iter().flatten().collect()));
     }
     let (best_score, best_trees, best_round, best_train) = best.expect("at least one round");
     let last_round = report.history.last().map_or(0, |r| r.round);
@@ -459,6 +468,7 @@ fn train_stage(
             &mut polished,
             &mut tr,
             cfg.train.lbfgs_final_iterations,
+            None,
         );
         let params: Vec<Vec<f32>> = polished.iter().map(|t| t.params.clone()).collect();
         let v = evaluate(&mut va, &layout, &params, tol, maxit, false).loss;
