@@ -88,4 +88,33 @@ fn deblur_and_detect_tables_and_plot() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert!(v["detect"]["methods"].as_array().unwrap().len() == 2, "{v}");
+
+    // --rules chooses the rules reported beside each image's best threshold.
+    let o = run(&[
+        "eval",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--methods",
+        "ml",
+        "--detect",
+        "--rules",
+        "radius:1.25,otsu",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(
+        out.contains("radius 1.25 px") && out.contains("otsu"),
+        "{out}"
+    );
+    assert!(!out.contains("beta 0.2"), "{out}");
+    let o = run(&[
+        "eval",
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--detect",
+        "--rules",
+        "radius:fast",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("radius:fast"), "{}", stderr(&o));
 }

@@ -48,6 +48,49 @@ impl Rule {
     }
 }
 
+impl std::str::FromStr for Rule {
+    type Err = String;
+
+    /// `beta`, `beta:B`, `radius`, `radius:PX` or `otsu` (the defaults of `dme detect`).
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        let (name, value) = match s.trim().split_once(':') {
+            Some((n, v)) => (n.trim(), Some(v.trim())),
+            None => (s.trim(), None),
+        };
+        let number = |default: f32| -> std::result::Result<f32, String> {
+            match value {
+                None => Ok(default),
+                Some(v) => v
+                    .parse::<f32>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| format!("'{v}' in rule '{s}' is not a number")),
+            }
+        };
+        match name {
+            "beta" => {
+                let b = number(DEFAULT_BETA)?;
+                if !(0.0..=1.0).contains(&b) {
+                    return Err(format!("β {b} in rule '{s}' is outside [0, 1]"));
+                }
+                Ok(Rule::Beta(b))
+            }
+            "radius" => {
+                let r = number(DEFAULT_RADIUS)?;
+                if r <= 0.0 {
+                    return Err(format!("radius {r} in rule '{s}' is not positive"));
+                }
+                Ok(Rule::Radius(r))
+            }
+            "otsu" if value.is_none() => Ok(Rule::Otsu),
+            "otsu" => Err(format!("rule '{s}': otsu takes no value")),
+            _ => Err(format!(
+                "unknown rule '{s}' (beta[:B], radius[:PX] or otsu)"
+            )),
+        }
+    }
+}
+
 /// The mask of `map` under `rule`: 1 = blurred (d > τ), 0 = in focus.
 pub fn mask_by_rule(map: &Plane, rule: &Rule) -> Plane {
     let tau = rule.threshold(map);
@@ -167,6 +210,25 @@ mod tests {
             .data
             .iter()
             .all(|&m| m == 0.0));
+    }
+
+    #[test]
+    fn rules_parse_with_and_without_values() {
+        assert_eq!("beta".parse::<Rule>(), Ok(Rule::Beta(DEFAULT_BETA)));
+        assert_eq!("beta:0.3".parse::<Rule>(), Ok(Rule::Beta(0.3)));
+        assert_eq!("radius".parse::<Rule>(), Ok(Rule::Radius(DEFAULT_RADIUS)));
+        assert_eq!(" radius:1.25 ".parse::<Rule>(), Ok(Rule::Radius(1.25)));
+        assert_eq!("otsu".parse::<Rule>(), Ok(Rule::Otsu));
+        for bad in [
+            "beta:2",
+            "radius:-1",
+            "radius:x",
+            "radius:nan",
+            "otsu:1",
+            "gauss",
+        ] {
+            assert!(bad.parse::<Rule>().is_err(), "{bad}");
+        }
     }
 
     #[test]

@@ -28,7 +28,8 @@ that orders pixels by their true error, the area between the two curves (AUSE, p
 perfect) and the top half's MAE over the MAE of all pixels.\n\n\
 Examples:\n  dme eval --dataset synth/ --methods ml1,ml\n  \
 dme eval --dataset synth/ --split all --methods ml --window 31     (window ablation, Table 1)\n  \
-dme eval --realistic --json realistic.json\n  dme eval --realistic --noisy --methods ml,full"
+dme eval --realistic --json realistic.json\n  dme eval --realistic --noisy --methods ml,full\n  \
+dme eval --realistic --detect --methods full --rules beta:0.2,radius:1.25,otsu"
 )]
 pub struct Args {
     /// Dataset folder (with manifest.json). With --realistic: a folder holding clean/ and noisy/.
@@ -109,6 +110,11 @@ pub struct Args {
     /// defocused) or --masks.
     #[arg(long)]
     detect: bool,
+    /// With --detect: comma-separated rules whose accuracy is reported beside each image's
+    /// best threshold: beta[:B], radius[:PX], otsu (as `dme detect --rule`)
+    /// [default: beta:0.2, radius at 1, the default τ and 2 px, otsu].
+    #[arg(long, value_name = "RULES", requires = "detect", value_parser = parse_rules)]
+    rules: Option<RuleList>,
     /// With --detect: folder of binary ground-truth masks (255 = blurred, the CUHK convention),
     /// matched to the images by file stem.
     #[arg(long, requires = "detect")]
@@ -143,6 +149,22 @@ fn parse_cues(s: &str) -> Result<CueList, String> {
         return Err("no cue given".into());
     }
     Ok(CueList(cues))
+}
+
+/// A comma-separated detection rule list as one argument.
+#[derive(Clone, Debug)]
+struct RuleList(Vec<dme::apps::detect::Rule>);
+
+fn parse_rules(s: &str) -> Result<RuleList, String> {
+    let rules = s
+        .split(',')
+        .filter(|p| !p.trim().is_empty())
+        .map(|p| p.parse())
+        .collect::<Result<Vec<_>, _>>()?;
+    if rules.is_empty() {
+        return Err("no rule given".into());
+    }
+    Ok(RuleList(rules))
 }
 
 /// A comma-separated method list as one argument (a bare `Vec` would make clap expect many).
@@ -263,10 +285,15 @@ fn run_applications(
                 Some(d) => TruthMasks::Folder(d.clone()),
                 None => TruthMasks::default(),
             };
+            let defaults = DetectEvalOptions::default();
             let opts = DetectEvalOptions {
                 split: split.clone(),
                 truth,
-                ..DetectEvalOptions::default()
+                rules: args
+                    .rules
+                    .as_ref()
+                    .map_or(defaults.rules.clone(), |r| r.0.clone()),
+                ..defaults
             };
             let report = detect_evaluation(&dataset, &maps, methods, &opts)?;
             println!("{title}: blur detection\n");
