@@ -10,8 +10,8 @@ use super::deblur::{require_png, MapSource};
 #[derive(clap::Args)]
 #[command(
     after_long_help = "The mask is 255 where the radius d > τ (blurred, the CUHK convention) and \
-0 elsewhere. The rule sets τ: radius (a fixed radius in px, the default: measured best on every \
-set with ground truth, docs/RESULTS.md), otsu (the map's own two-class split), or beta (the \
+0 elsewhere. The rule sets τ: radius (a fixed radius in px, the default: the rule closest to each \
+image's best threshold on the most sets with ground truth, docs/RESULTS.md §3), otsu (the map's own two-class split), or beta (the \
 paper's τ = (1 − β)·d_min + β·d_max, which splits even an all-sharp photograph in two).\n\n\
 Examples:\n  dme detect fixtures/coffee.png -o mask.png\n  \
 dme detect photo.png --map map.exr -o mask.png --rule otsu\n  \
