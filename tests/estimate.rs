@@ -343,3 +343,37 @@ fn shipped_models_run_through_the_cli() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("x.rtf"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_map_in_sigma_or_diameter_reads_back_as_the_same_radii_in_every_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.png");
+    textured_rgb(64, 48).save(&input).unwrap();
+    let radius = dir.path().join("radius.exr");
+    let o = estimate(&input, &radius, &["--method", "ml"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let truth = dme::imageio::read_map(&radius, Default::default()).unwrap();
+    for units in ["sigma", "diameter"] {
+        for ext in ["exr", "png", "npy"] {
+            let out = dir.path().join(format!("{units}.{ext}"));
+            let o = estimate(&input, &out, &["--method", "ml", "--units", units]);
+            assert!(o.status.success(), "{units}.{ext}: {}", stderr(&o));
+            let info = stdout(&run(&["info", out.to_str().unwrap()]));
+            assert!(info.contains(units), "{units}.{ext}: {info}");
+            // Read back, the file's units are converted to radii: within float rounding of the
+            // radius map for EXR and NPY, within the PNG's 1/1000 quantum for PNG.
+            let back = dme::imageio::read_map(&out, Default::default()).unwrap();
+            let tol = if ext == "png" { 2.5e-3 } else { 1e-5 };
+            let worst = back
+                .data
+                .iter()
+                .zip(&truth.data)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            assert!(
+                worst <= tol,
+                "{units}.{ext}: {worst} px from the radius map"
+            );
+        }
+    }
+}
