@@ -1,4 +1,4 @@
-//! Every tunable of the RTF (SPEC §5) as data: a model file carries the whole of it.
+//! Every tunable of the RTF (docs/DESIGN.md §5) as data: a model file carries the whole of it.
 
 use serde::{Deserialize, Serialize};
 
@@ -6,7 +6,7 @@ use crate::edge::EdgeConfig;
 use crate::error::{DmeError, Result};
 use crate::likelihood::LikelihoodConfig;
 
-/// The linear basis b of the factors (SPEC §4 "Basis layout").
+/// The linear basis b of the factors (docs/DESIGN.md §4 "Basis layout").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum BasisKind {
@@ -86,7 +86,8 @@ pub struct TrainConfig {
     pub lbfgs_iterations: usize,
     pub lbfgs_final_iterations: usize,
     pub lbfgs_memory: usize,
-    /// Relative CG tolerance while training (SPEC: 1e-4 keeps the gradient error ≈ 0.2 %).
+    /// Relative CG tolerance while training (1e-4 keeps the gradient error ≈ 0.2 %,
+    /// docs/DESIGN.md §5).
     pub cg_tolerance: f32,
     /// k of the k-fold cross-fitting between stages (< 2: stages see in-sample predictions).
     pub folds: usize,
@@ -96,7 +97,8 @@ pub struct TrainConfig {
 }
 
 /// The budget the shipped models were trained with (fixtures/models/README.md): reduced from
-/// SPEC's so that hundreds of images train in under an hour on a 2-core machine.
+/// the paper's (docs/DESIGN.md §5, "Presets") so that hundreds of images train in under an
+/// hour on a 2-core machine.
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {

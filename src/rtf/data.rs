@@ -1,5 +1,5 @@
 //! Inputs of the RTF from an image: feature channels, local statistics, basis maps, and the
-//! per-stage assembly of split channels and basis (SPEC §5 "Channels").
+//! per-stage assembly of split channels and basis (docs/DESIGN.md §5 "Channels").
 
 use std::path::{Path, PathBuf};
 

@@ -1,5 +1,6 @@
 //! Factor types, leaf parameter layout, and the assembly of the Gaussian system A d = l as a
-//! matrix-free stencil (SPEC §5: E = Σ_F ½ d_Fᵀ Q d_F − d_Fᵀ W b_F, A = Σ Q_F, l = Σ W b_F).
+//! matrix-free stencil (docs/DESIGN.md §5: E = Σ_F ½ d_Fᵀ Q d_F − d_Fᵀ W b_F, A = Σ Q_F,
+//! l = Σ W b_F).
 //!
 //! Leaf parameters of a unary type: `[w_0 … w_{B-1}, q]`; of a pairwise type (variables p and
 //! q = p + offset): `[w_p(0..B), w_q(0..B), a, c, e]` with Q = [[a, c], [c, e]].
@@ -17,7 +18,8 @@ pub struct FactorLayout {
 }
 
 impl FactorLayout {
-    /// Offsets of a c×c window preceding the centre in raster order (5×5: SPEC's 12).
+    /// Offsets of a c×c window preceding the centre in raster order (5×5: the 12 of
+    /// docs/DESIGN.md §5).
     pub fn new(connectivity: usize, basis_maps: usize) -> FactorLayout {
         let h = (connectivity / 2) as i32;
         let mut offsets = vec![(0, 0)];

@@ -1,6 +1,6 @@
-//! Regression Tree Field (SPEC §5; Jancsary et al. 2012; paper eq. 5–6): a Gaussian CRF whose
-//! factor parameters come from regression trees over the likelihood feature, stacked in
-//! stages, trained loss-specifically for MSE.
+//! Regression Tree Field (docs/DESIGN.md §5; Jancsary et al. 2012; paper eq. 5–6): a Gaussian
+//! CRF whose factor parameters come from regression trees over the likelihood feature, stacked
+//! in stages, trained loss-specifically for MSE.
 //!
 //! Data flow: [`data`] (feature, statistics, basis → per-stage inputs) → [`tree`] (leaf of every
 //! factor) → [`factors`] (A and l as a stencil) → [`solve`] (PCG) → map. Training lives in
@@ -29,7 +29,7 @@ use crate::error::{DmeError, Result};
 use crate::plane::Plane;
 use crate::timings::Timings;
 
-/// Range every prediction is clamped to (SPEC: radii in [0.5, 6]).
+/// Range every prediction is clamped to (docs/DESIGN.md §5: radii in [0.5, 6]).
 pub const RADIUS_RANGE: (f32, f32) = (0.5, 6.0);
 
 /// One stage of the stack: a tree (with its leaf parameters) per factor type.

@@ -1,5 +1,5 @@
-//! The loss-specific training objective (SPEC §5): MSE of μ = A⁻¹ l against the ground truth,
-//! and its gradient by one adjoint solve λ = A⁻¹ g per image.
+//! The loss-specific training objective (docs/DESIGN.md §5): MSE of μ = A⁻¹ l against the
+//! ground truth, and its gradient by one adjoint solve λ = A⁻¹ g per image.
 
 use rayon::prelude::*;
 

@@ -1,4 +1,4 @@
-//! Jacobi-preconditioned conjugate gradient on the assembled stencil (SPEC §5).
+//! Jacobi-preconditioned conjugate gradient on the assembled stencil (docs/DESIGN.md §5).
 
 use super::factors::System;
 

@@ -1,6 +1,6 @@
-//! Growing the trees: the gradient-norm split criterion of SPEC §5 on a pixel sub-sample,
-//! with random candidate tests and thresholds from the node's data, histogram-binned.
-#![allow(clippy::needless_range_loop)] // index loops read like the stencil maths
+//! Growing the trees: the gradient-norm split criterion of docs/DESIGN.md §5 on a pixel
+//! sub-sample, with random candidate tests and thresholds from the node's data,
+//! histogram-binned.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

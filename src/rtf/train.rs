@@ -1,5 +1,5 @@
-//! Training a stacked RTF (SPEC §5): per stage, trees grown one level per round for every
-//! factor type, leaves optimised by projected L-BFGS on the loss-specific MSE before every
+//! Training a stacked RTF (docs/DESIGN.md §5): per stage, trees grown one level per round for
+//! every factor type, leaves optimised by projected L-BFGS on the loss-specific MSE before every
 //! growth, the depth picked on a validation split; stages chained by k-fold cross-fitting so
 //! no stage learns from predictions on its own training images.
 
@@ -210,7 +210,7 @@ fn train_stages(
                     }
                 }
             } else {
-                // Warned about in SPEC §5: in-sample predictions make later stages overfit.
+                // docs/DESIGN.md §5: in-sample predictions make later stages overfit.
                 prev_train = tr
                     .par_iter()
                     .map(|(inp, _)| Some(stage.predict(cfg, m, inp).0))

@@ -1,4 +1,4 @@
-//! Regression trees over split tests on the input channels (SPEC §5).
+//! Regression trees over split tests on the input channels (docs/DESIGN.md §5).
 
 use crate::plane::Plane;
 
