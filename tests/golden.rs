@@ -1,6 +1,8 @@
 //! Golden maps: `dme estimate` on a fixed 128×128 crop of the bundled photograph, for the `ml`,
 //! `rtf` and `full` methods, against the maps checked in under `fixtures/golden/`. Any change
-//! that moves a radius by more than [`TOLERANCE`] fails; thread counts and the SIMD path do not.
+//! that moves a radius by more than [`TOLERANCE`] fails; thread counts do not. The maps are
+//! those of the AVX2 path: the portable one (`DME_SIMD=portable`) moves the `ml` and `rtf` maps
+//! by more (docs/DESIGN.md §12).
 //!
 //! `REGENERATE=1 cargo test --release golden` rewrites the golden maps (after an intended
 //! change, or when the shipped models are retrained). A failing comparison writes the golden
