@@ -4,9 +4,9 @@
 
 use std::path::Path;
 
-use super::evaluation::DetectReport;
 use super::metrics::PrPoint;
 use crate::error::Result;
+use crate::eval::apps::DetectReport;
 use crate::font::glyph;
 use crate::plane::Plane;
 

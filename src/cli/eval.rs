@@ -217,7 +217,7 @@ fn run_applications(
     options: &EstimateOptions,
     split: Option<String>,
 ) -> anyhow::Result<()> {
-    use dme::apps::evaluation::*;
+    use dme::eval::apps::*;
     let mut json = serde_json::Map::new();
     for (label, dir) in sets {
         let dataset = Dataset::open(dir)?;

@@ -9,12 +9,12 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::deblur::{deblur_planes, DeblurConfig};
-use super::detect::{
+use crate::apps::deblur::{deblur_planes, DeblurConfig};
+use crate::apps::detect::{
     detection_mask, mask_by_rule, read_mask, truth_mask_from_map, Rule, BLURRED_ABOVE_RADIUS,
     DEFAULT_BETA, DEFAULT_RADIUS,
 };
-use super::metrics::{pr_auc, psnr, ssim, Confusion, PrPoint};
+use crate::apps::metrics::{pr_auc, psnr, ssim, Confusion, PrPoint};
 use crate::dataset::{Dataset, Entry};
 use crate::error::{DmeError, Result};
 use crate::imageio::load_image;
