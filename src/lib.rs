@@ -7,9 +7,6 @@
 //! realistic benchmarks, [`eval`] measures every method on them, [`apps`] deblurs and detects.
 //! [`pipeline::estimate`] runs any method variant on one image.
 
-// Numeric kernels index several arrays in lock-step; explicit indices read best there.
-#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
-
 pub mod apps;
 pub mod batch;
 pub mod blur;

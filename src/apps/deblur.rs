@@ -370,7 +370,6 @@ impl<'a, const C: usize> Solver<'a, C> {
     }
 
     /// IRLS weights w = max(|Dx|, floor)^(α−2) at `x`, and the preconditioner that goes with them.
-    #[allow(clippy::needless_range_loop)] // lane c indexes several neighbouring pixels at once
     fn reweight(&mut self, x: &[[f32; C]]) {
         let (w, h) = (self.blur.width(), self.blur.height());
         let (floor, e) = (self.cfg.weight_floor, self.cfg.alpha - 2.0);

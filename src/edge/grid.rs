@@ -568,7 +568,6 @@ impl<T: Real> GridOperator<T> {
     }
 
     /// [`Self::pixel_row_sweep`] for the forward sweep from zero: also r = t − A_kk x_k.
-    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn pixel_row_sweep_from_zero(
         &self,
@@ -678,7 +677,6 @@ impl<T: Real> GridOperator<T> {
     }
 
     /// [`Self::block_row_sweep`] forward from zero: also r = t − A_uu x_u.
-    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn block_row_sweep_from_zero(
         &self,

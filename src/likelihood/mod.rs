@@ -442,7 +442,6 @@ impl RowFeature {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
 unsafe fn row_feature_fma(
     passes: &[BandPass],
     plans: &[SubsetPlan],
@@ -460,7 +459,6 @@ unsafe fn row_feature_fma(
 /// The feature of band-local row `r`: responses of every filter, then the curve and its maxima
 /// for each chunk of pixels.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn row_feature<const FMA: bool>(
     passes: &[BandPass],
     plans: &[SubsetPlan],

@@ -256,7 +256,6 @@ pub fn vertical_power<const FMA: bool>(
 /// the cost of one: with A = Σ tr·re, B = Σ ti·im, C = Σ tr·im, D = Σ ti·re, the first
 /// response is (A − B) + i(C + D), the second (A + B) + i(C − D).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub fn vertical_power_pair<const FMA: bool>(
     pass: &BandPass,
     col: usize,

@@ -4,7 +4,6 @@
 //!
 //! Leaf parameters of a unary type: `[w_0 … w_{B-1}, q]`; of a pairwise type (variables p and
 //! q = p + offset): `[w_p(0..B), w_q(0..B), a, c, e]` with Q = [[a, c], [c, e]].
-#![allow(clippy::needless_range_loop)] // index loops read like the stencil maths
 
 use crate::plane::Plane;
 
@@ -389,7 +388,6 @@ pub fn accumulate_gradient(
 }
 
 /// The gradient contribution of one factor (anchored at p, second variable q) to its leaf.
-#[allow(clippy::too_many_arguments)]
 #[inline]
 pub fn factor_gradient(
     layout: &FactorLayout,

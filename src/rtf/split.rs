@@ -122,7 +122,6 @@ fn side_score(
         .sum()
 }
 
-#[allow(clippy::too_many_arguments)]
 fn best_split_of_leaf(
     images: &[ImageState],
     ls: &LeafSamples,
