@@ -159,7 +159,7 @@ fn run_batch(context: &RunContext, jobs: Vec<Job>) -> anyhow::Result<()> {
             }
             Err(e) => {
                 failed += 1;
-                say(format!("error: {e:#}"));
+                say(format!("error: {}", super::one_line(&e)));
                 if args.fail_fast {
                     break;
                 }

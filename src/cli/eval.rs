@@ -289,7 +289,7 @@ fn run_applications(
         dme::imageio::write_atomic(path, |w| {
             use std::io::Write;
             w.write_all(text.as_bytes())
-                .map_err(|e| dme::DmeError::output(path, e.to_string()))
+                .map_err(|e| dme::DmeError::output(path, e.to_string()).with_source(e))
         })?;
     }
     Ok(())
@@ -482,7 +482,7 @@ fn write_json(path: &Path, reports: &[(String, EvalReport)]) -> anyhow::Result<(
     dme::imageio::write_atomic(path, |w| {
         use std::io::Write;
         w.write_all(text.as_bytes())
-            .map_err(|e| dme::DmeError::output(path, e.to_string()))
+            .map_err(|e| dme::DmeError::output(path, e.to_string()).with_source(e))
     })?;
     Ok(())
 }

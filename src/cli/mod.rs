@@ -76,10 +76,24 @@ pub fn main() -> ExitCode {
             ExitCode::from(130)
         }
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", one_line(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// An error in one line: the context added on the way up, then the library's message. A
+/// [`dme::DmeError`] already says in its message what its source means; the source itself is
+/// kept for programs, so the line stops there.
+pub fn one_line(e: &anyhow::Error) -> String {
+    let mut parts = Vec::new();
+    for cause in e.chain() {
+        parts.push(cause.to_string());
+        if cause.is::<dme::DmeError>() {
+            break;
+        }
+    }
+    parts.join(": ")
 }
 
 /// clap's usage error as one line: what is wrong with which flag, without the usage block.

@@ -68,9 +68,9 @@ impl Dataset {
             return Err(DmeError::dataset(dir, "not a directory"));
         }
         let text = std::fs::read_to_string(&mpath)
-            .map_err(|e| DmeError::dataset(&mpath, e.to_string()))?;
+            .map_err(|e| DmeError::dataset(&mpath, e.to_string()).with_source(e))?;
         let manifest: Manifest = serde_json::from_str(&text)
-            .map_err(|e| DmeError::dataset(&mpath, format!("invalid JSON: {e}")))?;
+            .map_err(|e| DmeError::dataset(&mpath, format!("invalid JSON: {e}")).with_source(e))?;
         if manifest.version != MANIFEST_VERSION {
             return Err(DmeError::dataset(
                 &mpath,
@@ -147,11 +147,11 @@ impl Dataset {
     pub fn write_manifest(dir: &Path, manifest: &Manifest) -> Result<()> {
         let path = dir.join(MANIFEST_FILE);
         let text = serde_json::to_string_pretty(manifest)
-            .map_err(|e| DmeError::output(&path, e.to_string()))?;
+            .map_err(|e| DmeError::output(&path, e.to_string()).with_source(e))?;
         crate::imageio::write_atomic(&path, |w| {
             use std::io::Write;
             w.write_all(text.as_bytes())
-                .map_err(|e| DmeError::output(&path, e.to_string()))
+                .map_err(|e| DmeError::output(&path, e.to_string()).with_source(e))
         })
     }
 }

@@ -408,5 +408,5 @@ fn evaluate_image(
 }
 
 fn method_error(image: &Path, method: Method, e: DmeError) -> DmeError {
-    DmeError::input(image, format!("method '{method}': {e}"))
+    DmeError::input(image, format!("method '{method}': {e}")).with_source(e)
 }

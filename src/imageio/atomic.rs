@@ -87,7 +87,8 @@ pub fn check_output_path(path: &Path) -> Result<()> {
     if path.is_dir() {
         return Err(DmeError::output(path, "is a folder, not a file name"));
     }
-    let meta = std::fs::metadata(&dir).map_err(|e| DmeError::output(path, e.to_string()))?;
+    let meta = std::fs::metadata(&dir)
+        .map_err(|e| DmeError::output(path, e.to_string()).with_source(e))?;
     if meta.permissions().readonly() {
         return Err(DmeError::output(
             path,
@@ -120,7 +121,7 @@ pub fn write_atomic(
     }
     let mut tmp = builder
         .tempfile_in(&dir)
-        .map_err(|e| DmeError::output(path, super::io_reason(&e)))?;
+        .map_err(|e| DmeError::output(path, super::io_reason(&e)).with_source(e))?;
     let tmp_path = tmp.path().to_path_buf();
     register(&tmp_path);
     let result = (|| {
@@ -128,10 +129,10 @@ pub fn write_atomic(
             let mut w = BufWriter::new(tmp.as_file_mut());
             fill(&mut w)?;
             w.flush()
-                .map_err(|e| DmeError::output(path, super::io_reason(&e)))?;
+                .map_err(|e| DmeError::output(path, super::io_reason(&e)).with_source(e))?;
         }
         tmp.persist(path)
-            .map_err(|e| DmeError::output(path, super::io_reason(&e.error)))?;
+            .map_err(|e| DmeError::output(path, super::io_reason(&e.error)).with_source(e.error))?;
         Ok(())
     })();
     unregister(&tmp_path);
@@ -153,8 +154,8 @@ impl AtomicDir {
             if !target.is_dir() {
                 return Err(DmeError::output(target, "exists and is not a folder"));
             }
-            let mut entries =
-                std::fs::read_dir(target).map_err(|e| DmeError::output(target, e.to_string()))?;
+            let mut entries = std::fs::read_dir(target)
+                .map_err(|e| DmeError::output(target, e.to_string()).with_source(e))?;
             if entries.next().is_some() {
                 return Err(DmeError::output(
                     target,
@@ -174,7 +175,7 @@ impl AtomicDir {
             .prefix(".dme-")
             .suffix(".part")
             .tempdir_in(&parent)
-            .map_err(|e| DmeError::output(target, super::io_reason(&e)))?;
+            .map_err(|e| DmeError::output(target, super::io_reason(&e)).with_source(e))?;
         register(tmp.path());
         Ok(AtomicDir {
             target: target.to_path_buf(),
@@ -206,7 +207,7 @@ impl AtomicDir {
         // folder on Unix, and a non-empty one that appeared meanwhile makes it fail.
         std::fs::rename(&tmp_path, &self.target).map_err(|e| {
             let _ = std::fs::remove_dir_all(&tmp_path);
-            DmeError::output(&self.target, super::io_reason(&e))
+            DmeError::output(&self.target, super::io_reason(&e)).with_source(e)
         })
     }
 }

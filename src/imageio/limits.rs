@@ -64,12 +64,13 @@ pub fn read_bounded(
     what: &str,
     sniff: impl FnOnce(&[u8]) -> std::result::Result<(), String>,
 ) -> Result<Vec<u8>> {
-    let meta = std::fs::metadata(path).map_err(|e| DmeError::input(path, super::io_reason(&e)))?;
+    let meta = std::fs::metadata(path)
+        .map_err(|e| DmeError::input(path, super::io_reason(&e)).with_source(e))?;
     if meta.is_dir() {
         return Err(DmeError::input(path, "is a folder, not a file"));
     }
-    let file =
-        std::fs::File::open(path).map_err(|e| DmeError::input(path, super::io_reason(&e)))?;
+    let file = std::fs::File::open(path)
+        .map_err(|e| DmeError::input(path, super::io_reason(&e)).with_source(e))?;
     let mut reader = file.take(max_bytes.saturating_add(1));
     let mut bytes = Vec::with_capacity(if meta.is_file() {
         meta.len().min(max_bytes) as usize
@@ -84,7 +85,7 @@ pub fn read_bounded(
             Ok(0) => break,
             Ok(k) => n += k,
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-            Err(e) => return Err(DmeError::input(path, super::io_reason(&e))),
+            Err(e) => return Err(DmeError::input(path, super::io_reason(&e)).with_source(e)),
         }
     }
     if n == 0 {
@@ -94,7 +95,7 @@ pub fn read_bounded(
     bytes.extend_from_slice(&head[..n]);
     reader
         .read_to_end(&mut bytes)
-        .map_err(|e| DmeError::input(path, super::io_reason(&e)))?;
+        .map_err(|e| DmeError::input(path, super::io_reason(&e)).with_source(e))?;
     if bytes.len() as u64 > max_bytes {
         return Err(DmeError::input(
             path,

@@ -180,12 +180,12 @@ pub fn write_map_with(path: &Path, radii: &Plane, meta: &MapMetadata) -> Result<
         MapFormat::Png16 => write_png_map(path, &values, Some(meta)),
         MapFormat::Npy => {
             let text = serde_json::to_string_pretty(meta)
-                .map_err(|e| DmeError::output(path, e.to_string()))?;
+                .map_err(|e| DmeError::output(path, e.to_string()).with_source(e))?;
             let sidecar = npy_sidecar(path);
             write_npy(path, &values)?;
             write_atomic(&sidecar, |w| {
                 w.write_all(text.as_bytes())
-                    .map_err(|e| DmeError::output(&sidecar, io_reason(&e)))
+                    .map_err(|e| DmeError::output(&sidecar, io_reason(&e)).with_source(e))
             })
         }
     }
@@ -199,7 +199,9 @@ pub fn read_map_metadata(path: &Path) -> Result<Option<MapMetadata>> {
         MapFormat::Exr => {
             let bytes = read_bounded(path, 4 << 30, "map", |_| Ok(()))?;
             let meta = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(&bytes), false)
-                .map_err(|e| DmeError::input(path, format!("cannot read EXR header: {e}")))?;
+                .map_err(|e| {
+                    DmeError::input(path, format!("cannot read EXR header: {e}")).with_source(e)
+                })?;
             meta.headers.first().and_then(|h| {
                 match h.own_attributes.other.get(&exr::prelude::Text::from("dme")) {
                     Some(exr::meta::attribute::AttributeValue::Text(t)) => Some(t.to_string()),
@@ -216,7 +218,9 @@ pub fn read_map_metadata(path: &Path) -> Result<Option<MapMetadata>> {
             )?;
             let reader = png::Decoder::new(std::io::Cursor::new(&bytes))
                 .read_info()
-                .map_err(|e| DmeError::input(path, format!("cannot read PNG: {e}")))?;
+                .map_err(|e| {
+                    DmeError::input(path, format!("cannot read PNG: {e}")).with_source(e)
+                })?;
             let info = reader.info();
             info.utf8_text
                 .iter()
@@ -236,8 +240,9 @@ pub fn read_map_metadata(path: &Path) -> Result<Option<MapMetadata>> {
         }
     };
     text.map(|t| {
-        serde_json::from_str(&t)
-            .map_err(|e| DmeError::input(path, format!("unreadable dme metadata: {e}")))
+        serde_json::from_str(&t).map_err(|e| {
+            DmeError::input(path, format!("unreadable dme metadata: {e}")).with_source(e)
+        })
     })
     .transpose()
 }
@@ -279,9 +284,9 @@ fn write_exr_with(path: &Path, map: &Plane, meta: Option<&MapMetadata>) -> Resul
             .write()
             .non_parallel()
             .to_buffered(std::io::Cursor::new(&mut buf))
-            .map_err(|e| DmeError::output(path, e.to_string()))?;
+            .map_err(|e| DmeError::output(path, e.to_string()).with_source(e))?;
         w.write_all(&buf)
-            .map_err(|e| DmeError::output(path, io_reason(&e)))
+            .map_err(|e| DmeError::output(path, io_reason(&e)).with_source(e))
     })
 }
 
@@ -289,16 +294,18 @@ fn write_exr_with(path: &Path, map: &Plane, meta: Option<&MapMetadata>) -> Resul
 pub fn write_npy(path: &Path, map: &Plane) -> Result<()> {
     use ndarray_npy::WriteNpyExt;
     let arr = ndarray::Array2::from_shape_vec((map.height, map.width), map.data.clone())
-        .map_err(|e| DmeError::output(path, e.to_string()))?;
+        .map_err(|e| DmeError::output(path, e.to_string()).with_source(e))?;
     write_atomic(path, |w| {
         arr.write_npy(w)
-            .map_err(|e| DmeError::output(path, e.to_string()))
+            .map_err(|e| DmeError::output(path, e.to_string()).with_source(e))
     })
 }
 
 /// 16-bit grey PNG of `values` × [`PNG_MAP_SCALE`], with the metadata in an iTXt chunk.
 fn write_png_map(path: &Path, values: &Plane, meta: Option<&MapMetadata>) -> Result<()> {
-    let failed = |e: &dyn std::fmt::Display| DmeError::output(path, e.to_string());
+    fn failed(path: &Path, e: impl std::error::Error + Send + Sync + 'static) -> DmeError {
+        DmeError::output(path, e.to_string()).with_source(e)
+    }
     let samples: Vec<u8> = values
         .data
         .iter()
@@ -309,14 +316,16 @@ fn write_png_map(path: &Path, values: &Plane, meta: Option<&MapMetadata>) -> Res
         encoder.set_color(png::ColorType::Grayscale);
         encoder.set_depth(png::BitDepth::Sixteen);
         if let Some(meta) = meta {
-            let json = serde_json::to_string(meta).map_err(|e| failed(&e))?;
+            let json = serde_json::to_string(meta).map_err(|e| failed(path, e))?;
             encoder
                 .add_itxt_chunk("dme".into(), json)
-                .map_err(|e| failed(&e))?;
+                .map_err(|e| failed(path, e))?;
         }
-        let mut writer = encoder.write_header().map_err(|e| failed(&e))?;
-        writer.write_image_data(&samples).map_err(|e| failed(&e))?;
-        writer.finish().map_err(|e| failed(&e))
+        let mut writer = encoder.write_header().map_err(|e| failed(path, e))?;
+        writer
+            .write_image_data(&samples)
+            .map_err(|e| failed(path, e))?;
+        writer.finish().map_err(|e| failed(path, e))
     })
 }
 
@@ -473,7 +482,9 @@ fn read_exr_checked(path: &Path, check: MapCheck) -> Result<Plane> {
         }
     })?;
     let meta = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(&bytes), false)
-        .map_err(|e| DmeError::input(path, format!("cannot read EXR header: {e}")))?;
+        .map_err(|e| {
+            DmeError::input(path, format!("cannot read EXR header: {e}")).with_source(e)
+        })?;
     let header = meta
         .headers
         .first()
@@ -498,7 +509,7 @@ fn read_exr_checked(path: &Path, check: MapCheck) -> Result<Plane> {
         .first_valid_layer()
         .all_attributes()
         .from_buffered(std::io::Cursor::new(&bytes))
-        .map_err(|e| DmeError::input(path, format!("cannot read EXR: {e}")))?;
+        .map_err(|e| DmeError::input(path, format!("cannot read EXR: {e}")).with_source(e))?;
     let size = image.layer_data.size;
     let chans = &image.layer_data.channel_data.list;
     let chan = exr_channel(path, chans.iter().map(|c| (c.name.to_string(), c)))?;
@@ -600,7 +611,7 @@ fn read_png_map(path: &Path, check: MapCheck) -> Result<Plane> {
         }
     })?;
     let decoder = image::codecs::png::PngDecoder::new(std::io::Cursor::new(&bytes))
-        .map_err(|e| DmeError::input(path, format!("cannot decode PNG: {e}")))?;
+        .map_err(|e| DmeError::input(path, format!("cannot decode PNG: {e}")).with_source(e))?;
     let (w, h) = decoder.dimensions();
     check.header(path, w as usize, h as usize)?;
     match decoder.color_type() {
@@ -619,7 +630,7 @@ fn read_png_map(path: &Path, check: MapCheck) -> Result<Plane> {
         }
     }
     let img = image::DynamicImage::from_decoder(decoder)
-        .map_err(|e| DmeError::input(path, format!("cannot decode PNG: {e}")))?;
+        .map_err(|e| DmeError::input(path, format!("cannot decode PNG: {e}")).with_source(e))?;
     let l = img.into_luma16();
     let (w, h) = (l.width() as usize, l.height() as usize);
     Ok(Plane::from_vec(

@@ -221,7 +221,7 @@ pub fn load_image_with(path: &Path, options: &ReadOptions) -> Result<ColorImage>
     limits.max_alloc = Some(options.max_image_bytes());
     reader.limits(limits);
     use image::ImageDecoder;
-    let cannot = |e: image::ImageError| DmeError::input(path, decode_reason(&e));
+    let cannot = |e: image::ImageError| DmeError::input(path, decode_reason(&e)).with_source(e);
     let mut decoder = reader.into_decoder().map_err(cannot)?;
     let (w, h) = decoder.dimensions();
     options.check_pixels(path, u64::from(w), u64::from(h))?;
@@ -480,7 +480,7 @@ fn write_encoded(
         }
         .map_err(|e| failed(&e))?;
         w.write_all(buf.get_ref())
-            .map_err(|e| DmeError::output(path, io_reason(&e)))
+            .map_err(|e| DmeError::output(path, io_reason(&e)).with_source(e))
     })
 }
 

@@ -303,8 +303,9 @@ pub fn cached_base_inputs(
 ) -> Result<BaseInputs> {
     let cache_file = match cache_dir {
         Some(dir) => {
-            let bytes = std::fs::read(image_path)
-                .map_err(|e| crate::error::DmeError::input(image_path, e.to_string()))?;
+            let bytes = std::fs::read(image_path).map_err(|e| {
+                crate::error::DmeError::input(image_path, e.to_string()).with_source(e)
+            })?;
             Some(cache_path(dir, id, &bytes, transfer, cfg))
         }
         None => None,
@@ -326,7 +327,7 @@ pub fn cached_base_inputs(
         let _ = crate::imageio::write_atomic(cf, |w| {
             use std::io::Write;
             w.write_all(&bytes)
-                .map_err(|e| crate::error::DmeError::output(cf, e.to_string()))
+                .map_err(|e| crate::error::DmeError::output(cf, e.to_string()).with_source(e))
         });
     }
     Ok(base)

@@ -116,7 +116,13 @@ impl Model {
             }
         })
         .map_err(|e| match e {
-            DmeError::Input { message, .. } => DmeError::model(path, message),
+            DmeError::Input {
+                message, source, ..
+            } => DmeError::Model {
+                path: path.into(),
+                message,
+                source,
+            },
             other => other,
         })?;
         file::decode(&bytes).map_err(|m| DmeError::model(path, m))
@@ -134,7 +140,7 @@ impl Model {
         crate::imageio::write_atomic(path, |w| {
             use std::io::Write;
             w.write_all(&bytes)
-                .map_err(|e| DmeError::output(path, e.to_string()))
+                .map_err(|e| DmeError::output(path, e.to_string()).with_source(e))
         })
     }
 

@@ -63,7 +63,8 @@ pub fn find_hci_scenes(dir: &Path) -> Result<Vec<PathBuf>> {
     if is_hci_scene(dir) {
         return Ok(vec![dir.to_path_buf()]);
     }
-    let entries = std::fs::read_dir(dir).map_err(|e| DmeError::input(dir, e.to_string()))?;
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| DmeError::input(dir, e.to_string()).with_source(e))?;
     let mut scenes: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| is_hci_scene(p))
@@ -126,8 +127,9 @@ impl LightField {
             .into_par_iter()
             .map(|i| {
                 let path = dir.join(view_file_name(i));
-                let img = image::open(&path)
-                    .map_err(|e| DmeError::input(&path, format!("cannot read view: {e}")))?;
+                let img = image::open(&path).map_err(|e| {
+                    DmeError::input(&path, format!("cannot read view: {e}")).with_source(e)
+                })?;
                 let rgb = img.to_rgb8();
                 Ok((rgb.width() as usize, rgb.height() as usize, rgb.into_raw()))
             })

@@ -306,7 +306,8 @@ impl SetWriter {
         for set in [&writer.clean, &writer.noisy] {
             for sub in [IMAGE_DIR, TRUTH_DIR, SHARP_DIR] {
                 let d = set.join(sub);
-                std::fs::create_dir_all(&d).map_err(|e| DmeError::output(&d, e.to_string()))?;
+                std::fs::create_dir_all(&d)
+                    .map_err(|e| DmeError::output(&d, e.to_string()).with_source(e))?;
             }
         }
         Ok(writer)
@@ -469,14 +470,16 @@ pub fn bundled_realistic_set(cache_dir: Option<&Path>) -> Result<PathBuf> {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    std::fs::create_dir_all(&parent).map_err(|e| DmeError::output(&parent, e.to_string()))?;
+    std::fs::create_dir_all(&parent)
+        .map_err(|e| DmeError::output(&parent, e.to_string()).with_source(e))?;
     let building = tempfile::Builder::new()
         .prefix(".dme-realistic-")
         .tempdir_in(&parent)
-        .map_err(|e| DmeError::output(&parent, e.to_string()))?;
+        .map_err(|e| DmeError::output(&parent, e.to_string()).with_source(e))?;
     for space in [BlurSpace::Linear, BlurSpace::Encoded] {
         let sub = building.path().join(space_name(space));
-        std::fs::create_dir_all(&sub).map_err(|e| DmeError::output(&sub, e.to_string()))?;
+        std::fs::create_dir_all(&sub)
+            .map_err(|e| DmeError::output(&sub, e.to_string()).with_source(e))?;
         let opts = RealisticOptions {
             blur_space: space,
             ..opts.clone()
@@ -484,19 +487,21 @@ pub fn bundled_realistic_set(cache_dir: Option<&Path>) -> Result<PathBuf> {
         write_realistic_set(&sub, &opts, false)?;
     }
     let marker = building.path().join(COMPLETE_MARKER);
-    std::fs::write(&marker, &key).map_err(|e| DmeError::output(&marker, e.to_string()))?;
+    std::fs::write(&marker, &key)
+        .map_err(|e| DmeError::output(&marker, e.to_string()).with_source(e))?;
     if dir.exists() {
         // A stale or incomplete copy (or one that a concurrent build has just completed).
         if is_complete(&dir) {
             return Ok(dir);
         }
-        std::fs::remove_dir_all(&dir).map_err(|e| DmeError::output(&dir, e.to_string()))?;
+        std::fs::remove_dir_all(&dir)
+            .map_err(|e| DmeError::output(&dir, e.to_string()).with_source(e))?;
     }
     let built = building.keep();
     if let Err(e) = std::fs::rename(&built, &dir) {
         let _ = std::fs::remove_dir_all(&built);
         if !is_complete(&dir) {
-            return Err(DmeError::output(&dir, e.to_string()));
+            return Err(DmeError::output(&dir, e.to_string()).with_source(e));
         }
     }
     Ok(dir)

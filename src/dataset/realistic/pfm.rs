@@ -11,7 +11,8 @@ use crate::plane::Plane;
 
 /// Read a PFM file into a plane (top row first). A colour PFM yields its first channel.
 pub fn read_pfm(path: &Path) -> Result<Plane> {
-    let bytes = std::fs::read(path).map_err(|e| DmeError::input(path, e.to_string()))?;
+    let bytes =
+        std::fs::read(path).map_err(|e| DmeError::input(path, e.to_string()).with_source(e))?;
     decode_pfm(&bytes).map_err(|message| DmeError::input(path, message))
 }
 

@@ -354,7 +354,7 @@ fn validate(opts: &SynthOptions) -> Result<()> {
 }
 
 fn create_dir(path: &Path) -> Result<()> {
-    std::fs::create_dir_all(path).map_err(|e| DmeError::output(path, e.to_string()))
+    std::fs::create_dir_all(path).map_err(|e| DmeError::output(path, e.to_string()).with_source(e))
 }
 
 /// Generate the whole set into `out` and write its manifest last (so a failed run leaves no
@@ -395,7 +395,7 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
                     crate::imageio::write_atomic(&path, |w| {
                         use std::io::Write;
                         w.write_all(bytes)
-                            .map_err(|e| DmeError::output(&path, e.to_string()))
+                            .map_err(|e| DmeError::output(&path, e.to_string()).with_source(e))
                     })?;
                     image
                 }

@@ -196,10 +196,11 @@ impl SharpSources {
 }
 
 fn collect_images(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
-    let entries = std::fs::read_dir(dir).map_err(|e| DmeError::input(dir, e.to_string()))?;
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| DmeError::input(dir, e.to_string()).with_source(e))?;
     for entry in entries {
         let path = entry
-            .map_err(|e| DmeError::input(dir, e.to_string()))?
+            .map_err(|e| DmeError::input(dir, e.to_string()).with_source(e))?
             .path();
         if path.is_dir() {
             collect_images(&path, out)?;
