@@ -6,17 +6,17 @@
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use dme::apps::{deblur_image, DeblurConfig};
-use dme::pipeline::{estimate, EstimateOptions, Method};
+use dme::internals::apps::{deblur_image, DeblurConfig};
+use dme::internals::pipeline::{estimate, EstimateOptions, Method};
 
 fn deblur(c: &mut Criterion) {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/coffee.png");
-    let mut image = dme::imageio::load_image(&path).unwrap();
+    let mut image = dme::internals::imageio::load_image(&path).unwrap();
     for ch in &mut image.channels {
         *ch = ch.crop(120, 20, 360, 360);
     }
     let luminance = image.encoded_luminance();
-    let model = dme::rtf::Model::embedded(true).unwrap();
+    let model = dme::internals::rtf::Model::embedded(true).unwrap();
     let map = estimate(
         &luminance,
         Method::Full,
@@ -24,7 +24,8 @@ fn deblur(c: &mut Criterion) {
         Some(&model),
         &mut dme::Timings::default(),
     )
-    .unwrap();
+    .unwrap()
+    .into_radii();
     let mut g = c.benchmark_group("deblur_360_rgb");
     g.sample_size(10);
     let spec_b = DeblurConfig {

@@ -9,7 +9,7 @@
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use dme::edge::{self, filters, EdgeConfig};
+use dme::internals::edge::{self, filters, EdgeConfig};
 use dme::Plane;
 use rand::{Rng, SeedableRng};
 
@@ -37,7 +37,7 @@ fn scene(size: usize) -> Plane {
 
 fn crop_360() -> Plane {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/coffee.png");
-    let img = dme::imageio::load_luminance(&path).unwrap();
+    let img = dme::internals::imageio::load_luminance(&path).unwrap();
     img.crop(120, 20, 360, 360)
 }
 

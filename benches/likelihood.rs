@@ -7,12 +7,12 @@
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use dme::likelihood::{compute_feature, LikelihoodConfig, Orientations};
+use dme::internals::likelihood::{compute_feature, LikelihoodConfig, Orientations};
 use dme::Timings;
 
 fn crop_360() -> dme::Plane {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/coffee.png");
-    let img = dme::imageio::load_luminance(&path).unwrap();
+    let img = dme::internals::imageio::load_luminance(&path).unwrap();
     img.crop(120, 20, 360, 360)
 }
 

@@ -8,8 +8,8 @@
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use dme::rtf::factors::{project_leaf, FactorLayout};
-use dme::rtf::{data, BaseInputs, Model, Preset, SplitTest, Stage, Tree};
+use dme::internals::rtf::factors::{project_leaf, FactorLayout};
+use dme::internals::rtf::{data, BaseInputs, Model, Preset, SplitTest, Stage, Tree};
 use dme::Plane;
 
 fn lcg(state: &mut u64) -> f32 {
@@ -106,7 +106,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| model.predict_base(&base))
     });
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/coffee.png");
-    let photo = dme::imageio::load_luminance(&path)
+    let photo = dme::internals::imageio::load_luminance(&path)
         .unwrap()
         .crop(120, 20, 360, 360);
     for (name, with_basis) in [("rtf", false), ("full", true)] {

@@ -29,9 +29,14 @@ pub enum Cue {
     Combined,
     /// Likelihood spread at the `i`-th threshold of [`crate::likelihood::SPREAD_NATS`].
     Likelihood(usize),
+    /// The mean squared gradient over 15×15 pixels.
     Texture,
+    /// The diagonal of the last RTF stage's precision: how strongly the factors pin the
+    /// pixel's label (RTF methods).
     Precision,
+    /// How little the three edge-based maps disagree (full method).
     Edges,
+    /// The estimate itself: errors grow with the radius.
     Radius,
     /// How little the map varies around the pixel, over the `i`-th window of
     /// [`SMOOTHNESS_WINDOWS`].

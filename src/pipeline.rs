@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{DmeError, Result};
 use crate::likelihood::{self, LikelihoodConfig};
+use crate::map::DefocusMap;
 use crate::plane::Plane;
 use crate::tiling;
 use crate::timings::Timings;
@@ -19,19 +20,20 @@ pub enum Method {
     Ml1,
     /// ML_2oris: highest maximum of the two-orientation likelihood.
     Ml,
-    /// L2oris + RTF_K: the RTF on the K-maxima feature, basis [1].
+    /// L2oris + RTF_K: the RTF on the K-maxima feature, basis \[1\].
     Rtf,
     /// L2oris + RTF_K + Basis: the full method, edge-based linear basis.
     Full,
     /// Zhuo & Sim 2011 (edge-based).
     ZhuoSim,
-    /// Variance-ratio edge estimator (a reconstruction of the paper's [20]).
+    /// Variance-ratio edge estimator (a reconstruction of the paper's \[20\]).
     VarianceRatio,
-    /// Structure-guided edge estimator (a stand-in for the paper's [32]).
+    /// Structure-guided edge estimator (a stand-in for the paper's \[32\]).
     Structure,
 }
 
 impl Method {
+    /// Every variant, in the order of the paper's tables.
     pub const ALL: [Method; 7] = [
         Method::Ml1,
         Method::Ml,
@@ -42,6 +44,7 @@ impl Method {
         Method::Structure,
     ];
 
+    /// The name on the command line (`--method`) and in map metadata.
     pub fn name(self) -> &'static str {
         match self {
             Method::Ml1 => "ml1",
@@ -67,6 +70,7 @@ impl Method {
         }
     }
 
+    /// Whether the method needs a trained RTF model (`rtf` and `full`).
     pub fn needs_model(self) -> bool {
         matches!(self, Method::Rtf | Method::Full)
     }
@@ -97,7 +101,9 @@ impl FromStr for Method {
 /// (a trained model carries its own).
 #[derive(Clone, Debug, Default)]
 pub struct EstimateOptions {
+    /// The likelihood of the ML methods (a model's carries its own).
     pub likelihood: LikelihoodConfig,
+    /// The edge-based estimators.
     pub edge: crate::edge::EdgeConfig,
     /// How the photograph's file rounded its values (its tone curve and code step), for the
     /// camera noise model; `None` for floating-point data.
@@ -114,24 +120,35 @@ pub struct EstimateOptions {
     pub confidence: Vec<crate::confidence::Cue>,
 }
 
-/// A defocus map and how far to trust each of its pixels: one plane per cue of
-/// [`EstimateOptions::confidence`], in [0, 1], at the map's size (docs/DESIGN.md §14).
+/// A defocus map and how far to trust each of its pixels (docs/DESIGN.md §14).
 #[derive(Clone, Debug)]
 pub struct Estimate {
-    pub map: Plane,
+    /// The map: radii in pixels of the photograph.
+    pub map: DefocusMap,
+    /// One plane per cue of [`EstimateOptions::confidence`], in [0, 1] (higher: the map's
+    /// error is expected smaller), at the map's size.
     pub confidence: Vec<Plane>,
 }
 
-/// Estimate the defocus map of a luminance image with `method`: radii in its pixels, up to
-/// `options.pyramid.max_radius` (see [`crate::pyramid`]). `model` is required for the RTF
-/// methods (see [`crate::rtf::Model::embedded`] for the shipped ones).
+/// An estimate while it is assembled (a pyramid level, a tile): the map as a plane of radii.
+struct Planes {
+    map: Plane,
+    confidence: Vec<Plane>,
+}
+
+/// Estimate the defocus map of a luminance image (values in [0, 1], as
+/// [`ColorImage::luminance_as`](crate::ColorImage::luminance_as) gives) with `method`: radii
+/// in its pixels, in [0.5, `options.pyramid.max_radius`]
+/// ([`PyramidOptions`](crate::PyramidOptions)). `model` is required by the RTF methods
+/// ([`Method::needs_model`]; [`Model::embedded`](crate::Model::embedded) gives the shipped
+/// ones). `timings` receives the time of every stage.
 pub fn estimate(
     image: &Plane,
     method: Method,
     options: &EstimateOptions,
     model: Option<&crate::rtf::Model>,
     timings: &mut Timings,
-) -> Result<Plane> {
+) -> Result<DefocusMap> {
     let mut reports = Vec::new();
     estimate_with_levels(image, method, options, model, timings, &mut reports)
 }
@@ -144,7 +161,7 @@ pub fn estimate_with_levels(
     model: Option<&crate::rtf::Model>,
     timings: &mut Timings,
     reports: &mut Vec<crate::pyramid::LevelReport>,
-) -> Result<Plane> {
+) -> Result<DefocusMap> {
     let options = EstimateOptions {
         confidence: Vec::new(),
         ..options.clone()
@@ -152,8 +169,9 @@ pub fn estimate_with_levels(
     estimate_with_confidence(image, method, &options, model, timings, reports).map(|e| e.map)
 }
 
-/// [`estimate_with_levels`], also returning a confidence for every cue `options.confidence`
-/// names: computed at every level (and tile) beside the map and fused like it.
+/// [`estimate`], also returning a confidence for every cue `options.confidence` names
+/// (computed at every level of the scale pyramid, and tile, beside the map and fused like it)
+/// and reporting in `reports` what every level of the pyramid did.
 pub fn estimate_with_confidence(
     image: &Plane,
     method: Method,
@@ -177,7 +195,7 @@ pub fn estimate_with_confidence(
         if let Some(bar) = &options.progress {
             bar.finish_and_clear();
         }
-        return estimate;
+        return estimate.map(Planes::into_estimate);
     }
     let estimate = crate::pyramid::estimate_pyramid_with_confidence(
         image,
@@ -199,7 +217,10 @@ pub fn estimate_with_confidence(
         },
         reports,
     )
-    .map(|(map, confidence)| Estimate { map, confidence });
+    .map(|(map, confidence)| Estimate {
+        map: DefocusMap::from_radii(map),
+        confidence,
+    });
     if let Some(bar) = &options.progress {
         bar.finish_and_clear();
     }
@@ -217,7 +238,7 @@ fn estimate_level(
     model: Option<&crate::rtf::Model>,
     needed: Option<&Plane>,
     timings: &mut Timings,
-) -> Result<Estimate> {
+) -> Result<Planes> {
     let tiled =
         image.len() > tiling::TILE_ABOVE_PIXELS && !matches!(method, Method::Ml | Method::Ml1);
     let advance = |pixels: usize| {
@@ -281,7 +302,7 @@ fn estimate_level(
         },
     )?;
     let mut planes = planes.into_iter();
-    Ok(Estimate {
+    Ok(Planes {
         map: planes.next().expect("a tiled estimate has its map"),
         confidence: planes.collect(),
     })
@@ -294,9 +315,9 @@ fn estimate_whole(
     options: &EstimateOptions,
     model: Option<&crate::rtf::Model>,
     timings: &mut Timings,
-) -> Result<Estimate> {
+) -> Result<Planes> {
     if options.confidence.is_empty() {
-        return estimate_map(image, method, options, model, timings).map(|map| Estimate {
+        return estimate_map(image, method, options, model, timings).map(|map| Planes {
             map,
             confidence: Vec::new(),
         });
@@ -349,7 +370,16 @@ fn estimate_whole(
             .map(|&cue| cues.confidence(cue, &map))
             .collect()
     });
-    Ok(Estimate { map, confidence })
+    Ok(Planes { map, confidence })
+}
+
+impl Planes {
+    fn into_estimate(self) -> Estimate {
+        Estimate {
+            map: DefocusMap::from_radii(self.map),
+            confidence: self.confidence,
+        }
+    }
 }
 
 fn check_size(image: &Plane) -> Result<()> {

@@ -3,16 +3,21 @@
 /// One channel of `width × height` f32 samples, row-major (`data[y * width + x]`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Plane {
+    /// Width in pixels.
     pub width: usize,
+    /// Height in pixels.
     pub height: usize,
+    /// The samples, row-major.
     pub data: Vec<f32>,
 }
 
 impl Plane {
+    /// A plane of zeros.
     pub fn new(width: usize, height: usize) -> Self {
         Self::filled(width, height, 0.0)
     }
 
+    /// A plane with every sample `value`.
     pub fn filled(width: usize, height: usize, value: f32) -> Self {
         Plane {
             width,
@@ -21,6 +26,7 @@ impl Plane {
         }
     }
 
+    /// A plane of `data`, row-major; its length must be `width × height`.
     pub fn from_vec(width: usize, height: usize, data: Vec<f32>) -> Self {
         assert_eq!(
             data.len(),
@@ -34,6 +40,7 @@ impl Plane {
         }
     }
 
+    /// A plane whose sample at (x, y) is `f(x, y)`.
     pub fn from_fn(width: usize, height: usize, mut f: impl FnMut(usize, usize) -> f32) -> Self {
         let mut data = Vec::with_capacity(width * height);
         for y in 0..height {
@@ -48,19 +55,23 @@ impl Plane {
         }
     }
 
+    /// Number of samples.
     pub fn len(&self) -> usize {
         self.data.len()
     }
 
+    /// Whether the plane has no sample.
     pub fn is_empty(&self) -> bool {
         self.data.is_empty()
     }
 
+    /// The sample at (x, y).
     #[inline]
     pub fn get(&self, x: usize, y: usize) -> f32 {
         self.data[y * self.width + x]
     }
 
+    /// Set the sample at (x, y).
     #[inline]
     pub fn set(&mut self, x: usize, y: usize, v: f32) {
         self.data[y * self.width + x] = v;
@@ -80,10 +91,12 @@ impl Plane {
         self.get(cx, cy)
     }
 
+    /// Row `y`.
     pub fn row(&self, y: usize) -> &[f32] {
         &self.data[y * self.width..(y + 1) * self.width]
     }
 
+    /// Row `y`, to write.
     pub fn row_mut(&mut self, y: usize) -> &mut [f32] {
         let w = self.width;
         &mut self.data[y * w..(y + 1) * w]
@@ -115,6 +128,7 @@ impl Plane {
         }
     }
 
+    /// A plane of `f` of every sample.
     pub fn map(&self, f: impl Fn(f32) -> f32) -> Plane {
         Plane {
             width: self.width,
@@ -123,6 +137,7 @@ impl Plane {
         }
     }
 
+    /// The smallest and largest sample (∞ and −∞ for an empty plane).
     pub fn min_max(&self) -> (f32, f32) {
         self.data
             .iter()
@@ -131,6 +146,7 @@ impl Plane {
             })
     }
 
+    /// The mean of the samples (0 for an empty plane).
     pub fn mean(&self) -> f64 {
         if self.data.is_empty() {
             return 0.0;
@@ -138,6 +154,7 @@ impl Plane {
         self.data.iter().map(|&v| v as f64).sum::<f64>() / self.data.len() as f64
     }
 
+    /// Whether `other` has this plane's width and height.
     pub fn same_size(&self, other: &Plane) -> bool {
         self.width == other.width && self.height == other.height
     }

@@ -111,8 +111,11 @@ fn reduced_size(width: usize, height: usize, pixels: u64) -> (usize, usize) {
 /// What one level of the pyramid did, for `--timings` and the map's metadata.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct LevelReport {
+    /// 0 for the photograph's scale, k for 2^k times smaller.
     pub level: usize,
+    /// Width of the level in pixels.
     pub width: usize,
+    /// Height of the level in pixels.
     pub height: usize,
     /// Share of the level's pixels whose reading the fusion asked for.
     pub needed: f64,

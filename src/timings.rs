@@ -2,8 +2,10 @@
 
 use std::time::{Duration, Instant};
 
+/// Wall-clock time per stage of an estimate, in the order the stages first ran.
 #[derive(Clone, Debug, Default)]
 pub struct Timings {
+    /// Every stage's name and its total time.
     pub stages: Vec<(String, Duration)>,
 }
 
@@ -16,6 +18,7 @@ impl Timings {
         out
     }
 
+    /// Add `d` to stage `name` (a new stage goes last).
     pub fn add(&mut self, name: &str, d: Duration) {
         if let Some(entry) = self.stages.iter_mut().find(|(n, _)| n == name) {
             entry.1 += d;
@@ -24,12 +27,14 @@ impl Timings {
         }
     }
 
+    /// Add every stage of `other`.
     pub fn merge(&mut self, other: &Timings) {
         for (n, d) in &other.stages {
             self.add(n, *d);
         }
     }
 
+    /// The sum of the stages' times.
     pub fn total(&self) -> Duration {
         self.stages.iter().map(|(_, d)| *d).sum()
     }

@@ -4,9 +4,9 @@ use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use dme::apps::metrics::psnr;
-use dme::apps::SpatialBlur;
-use dme::imageio::{load_image, write_color_png, write_image, write_map, ColorImage};
+use dme::internals::apps::metrics::psnr;
+use dme::internals::apps::SpatialBlur;
+use dme::internals::imageio::{load_image, write_color_png, write_image, write_map, ColorImage};
 use dme::Plane;
 
 use crate::util::stderr;

@@ -101,8 +101,9 @@ fn shards_killed_and_resumed_write_every_map_once() {
     assert_eq!(got, want, "every map once, no temporary file");
     for rel in &rels {
         let img = image::open(photos.join(rel)).unwrap();
-        let check = dme::imageio::MapCheck::of_size(img.width() as usize, img.height() as usize);
-        dme::imageio::read_map(&maps.join(rel.with_extension("exr")), check).unwrap();
+        let check =
+            dme::internals::imageio::MapCheck::of_size(img.width() as usize, img.height() as usize);
+        dme::internals::imageio::read_map(&maps.join(rel.with_extension("exr")), check).unwrap();
     }
 }
 

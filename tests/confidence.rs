@@ -50,7 +50,7 @@ fn confidence_is_in_the_unit_interval_at_the_input_size_and_low_where_flat() {
             &["--method", method, "--confidence", conf.to_str().unwrap()],
         );
         assert!(o.status.success(), "{method}: {}", stderr(&o));
-        let c = dme::imageio::read_confidence(&conf, Default::default()).unwrap();
+        let c = dme::internals::imageio::read_confidence(&conf, Default::default()).unwrap();
         assert_eq!((c.width, c.height), (160, 128), "{method}");
         assert!(
             c.data
@@ -68,11 +68,11 @@ fn confidence_is_in_the_unit_interval_at_the_input_size_and_low_where_flat() {
         assert!(estimate(&input, &plain, &["--method", method])
             .status
             .success());
-        let a = dme::imageio::read_map(&out, Default::default()).unwrap();
-        let b = dme::imageio::read_map(&plain, Default::default()).unwrap();
+        let a = dme::internals::imageio::read_map(&out, Default::default()).unwrap();
+        let b = dme::internals::imageio::read_map(&plain, Default::default()).unwrap();
         assert_eq!(a.data, b.data, "{method}");
         // A confidence is not a defocus map.
-        let e = dme::imageio::read_map(&conf, Default::default()).unwrap_err();
+        let e = dme::internals::imageio::read_map(&conf, Default::default()).unwrap_err();
         assert!(e.to_string().contains("confidence"), "{e}");
     }
     // The preview shows the confidence beside the map.
@@ -142,7 +142,8 @@ fn confidence_outputs_are_checked_before_any_work() {
     std::fs::create_dir_all(&confs).unwrap();
     let o = batch(&confs);
     assert!(o.status.success(), "{}", stderr(&o));
-    let b = dme::imageio::read_confidence(&confs.join("sub/b.exr"), Default::default()).unwrap();
+    let b = dme::internals::imageio::read_confidence(&confs.join("sub/b.exr"), Default::default())
+        .unwrap();
     assert_eq!((b.width, b.height), (48, 64));
     assert!(confs.join("a.exr").is_file() && maps.join("sub/b.exr").is_file());
 }

@@ -13,7 +13,7 @@ fn write_fixture(path: &Path) {
         let width = 0.5 + 2.0 * x as f32 / w as f32;
         0.25 + 0.5 / (1.0 + ((d - 14.0) / width).exp())
     });
-    dme::imageio::write_grey_png(path, &img, 16).expect("write fixture");
+    dme::internals::imageio::write_grey_png(path, &img, 16).expect("write fixture");
 }
 
 #[test]
@@ -30,7 +30,7 @@ fn edge_methods_write_full_maps_in_range() {
             .output()
             .unwrap();
         assert!(run.status.success(), "{method}: {run:?}");
-        let map = dme::imageio::read_map(&out, Default::default()).unwrap();
+        let map = dme::internals::imageio::read_map(&out, Default::default()).unwrap();
         assert_eq!((map.width, map.height), (64, 48), "{method}");
         assert!(
             map.data

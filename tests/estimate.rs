@@ -11,7 +11,7 @@ fn estimates_every_output_format_and_a_preview() {
         let out = dir.path().join(format!("map.{ext}"));
         let o = estimate(&input, &out, &[]);
         assert!(o.status.success(), "{ext}: {}", stderr(&o));
-        let map = dme::imageio::read_map(&out, Default::default()).unwrap();
+        let map = dme::internals::imageio::read_map(&out, Default::default()).unwrap();
         assert_eq!((map.width, map.height), (64, 48));
         assert!(
             map.data
@@ -93,8 +93,8 @@ fn a_cmyk_tiff_reads_as_its_rgb() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(estimate(&png, &b, &[]).status.success());
     let (a, b) = (
-        dme::imageio::read_map(&a, Default::default()).unwrap(),
-        dme::imageio::read_map(&b, Default::default()).unwrap(),
+        dme::internals::imageio::read_map(&a, Default::default()).unwrap(),
+        dme::internals::imageio::read_map(&b, Default::default()).unwrap(),
     );
     assert_eq!(a.data, b.data);
 }
@@ -112,8 +112,8 @@ fn grey_and_rgb_versions_of_an_image_give_the_same_map() {
     assert!(estimate(&gp, &go, &[]).status.success());
     assert!(estimate(&cp, &co, &[]).status.success());
     let (a, b) = (
-        dme::imageio::read_map(&go, Default::default()).unwrap(),
-        dme::imageio::read_map(&co, Default::default()).unwrap(),
+        dme::internals::imageio::read_map(&go, Default::default()).unwrap(),
+        dme::internals::imageio::read_map(&co, Default::default()).unwrap(),
     );
     let diff = a
         .data
@@ -256,7 +256,7 @@ fn flat_image_gives_a_nan_free_map() {
     let out = dir.path().join("flat.npy");
     let o = estimate(&flat, &out, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let map = dme::imageio::read_map(&out, Default::default()).unwrap();
+    let map = dme::internals::imageio::read_map(&out, Default::default()).unwrap();
     assert!(map.data.iter().all(|v| v.is_finite()));
 }
 
@@ -307,7 +307,7 @@ fn readme_example_runs_on_the_bundled_photograph() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let map = dme::imageio::read_exr(&out, Default::default()).unwrap();
+    let map = dme::internals::imageio::read_exr(&out, Default::default()).unwrap();
     assert_eq!((map.width, map.height), (600, 400));
     // The cup (in focus) is sharper than the blurred background at the top of the picture.
     let cup = map.crop(250, 200, 100, 80).mean();
@@ -324,7 +324,7 @@ fn shipped_models_run_through_the_cli() {
         let out = dir.path().join(format!("{method}.npy"));
         let o = estimate(&input, &out, &["--method", method]);
         assert!(o.status.success(), "{method}: {}", stderr(&o));
-        let map = dme::imageio::read_map(&out, Default::default()).unwrap();
+        let map = dme::internals::imageio::read_map(&out, Default::default()).unwrap();
         assert!(
             map.data
                 .iter()
@@ -335,8 +335,9 @@ fn shipped_models_run_through_the_cli() {
     // The default method is the shipped full method: same map as --method full.
     let out = dir.path().join("default.npy");
     assert!(estimate(&input, &out, &[]).status.success());
-    let a = dme::imageio::read_map(&out, Default::default()).unwrap();
-    let b = dme::imageio::read_map(&dir.path().join("full.npy"), Default::default()).unwrap();
+    let a = dme::internals::imageio::read_map(&out, Default::default()).unwrap();
+    let b = dme::internals::imageio::read_map(&dir.path().join("full.npy"), Default::default())
+        .unwrap();
     assert_eq!(a, b);
     // --model with a method that takes none is refused.
     let o = estimate(&input, &out, &["--method", "ml", "--model", "x.rtf"]);

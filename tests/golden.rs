@@ -10,7 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dme::imageio::{read_map, write_grey_png, MapCheck};
+use dme::internals::imageio::{read_map, write_grey_png, MapCheck};
 use dme::Plane;
 
 use crate::util::{dme, fixture, stderr};

@@ -90,7 +90,7 @@ fn png_header_only(w: u32, h: u32, depth: u8, ct: u8) -> Vec<u8> {
 fn exr_claiming(side: i32) -> Vec<u8> {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("m.exr");
-    dme::imageio::write_exr(&p, &Plane::filled(4, 4, 1.0)).unwrap();
+    dme::internals::imageio::write_exr(&p, &Plane::filled(4, 4, 1.0)).unwrap();
     let mut bytes = std::fs::read(&p).unwrap();
     for name in [&b"dataWindow\0box2i\0"[..], &b"displayWindow\0box2i\0"[..]] {
         let at = bytes
@@ -132,8 +132,9 @@ fn dataset(dir: &Path, n: usize, truth: impl Fn(usize) -> Plane, tweak: impl Fn(
         let img = Plane::from_fn(48, 48, |x, y| {
             0.3 + 0.4 * (((x * (i + 2) + y) / 3) % 2) as f32
         });
-        dme::imageio::write_grey_png(&dir.join(format!("images/{i}.png")), &img, 8).unwrap();
-        dme::imageio::write_exr(&dir.join(format!("gt/{i}.exr")), &truth(i)).unwrap();
+        dme::internals::imageio::write_grey_png(&dir.join(format!("images/{i}.png")), &img, 8)
+            .unwrap();
+        dme::internals::imageio::write_exr(&dir.join(format!("gt/{i}.exr")), &truth(i)).unwrap();
         let split = if i + 1 == n { "test" } else { "train" };
         entries.push(format!(
             r#"{{"id": "{i}", "image": "images/{i}.png", "ground_truth": "gt/{i}.exr", "kind": "uniform", "split": "{split}"}}"#
@@ -207,9 +208,9 @@ fn build_master(d: &Path) {
     std::fs::create_dir_all(d.join("folder.png")).unwrap();
     // Maps of the photograph.
     let map = map_plane(W as usize, H as usize);
-    dme::imageio::write_map(&d.join("map.exr"), &map).unwrap();
-    dme::imageio::write_map(&d.join("map.npy"), &map).unwrap();
-    dme::imageio::write_map(&d.join("map16.png"), &map).unwrap();
+    dme::internals::imageio::write_map(&d.join("map.exr"), &map).unwrap();
+    dme::internals::imageio::write_map(&d.join("map.npy"), &map).unwrap();
+    dme::internals::imageio::write_map(&d.join("map16.png"), &map).unwrap();
     for (name, v) in [
         ("nan.exr", f32::NAN),
         ("inf.exr", f32::INFINITY),
@@ -218,11 +219,12 @@ fn build_master(d: &Path) {
         ("big.exr", 1e9),
         ("tiny.exr", 0.1),
     ] {
-        dme::imageio::write_map(&d.join(name), &map_with(v)).unwrap();
+        dme::internals::imageio::write_map(&d.join(name), &map_with(v)).unwrap();
     }
-    dme::imageio::write_map(&d.join("nan.npy"), &map_with(f32::NAN)).unwrap();
-    dme::imageio::write_map(&d.join("wrong.exr"), &map_plane(32, 32)).unwrap();
-    dme::imageio::write_grey_png(&d.join("map8.png"), &map.map(|r| r / 10.0), 8).unwrap();
+    dme::internals::imageio::write_map(&d.join("nan.npy"), &map_with(f32::NAN)).unwrap();
+    dme::internals::imageio::write_map(&d.join("wrong.exr"), &map_plane(32, 32)).unwrap();
+    dme::internals::imageio::write_grey_png(&d.join("map8.png"), &map.map(|r| r / 10.0), 8)
+        .unwrap();
     write_png_rgb(&d.join("mapcolor.png"), W, H);
     put("bigclaim.exr", &exr_claiming(60000));
     put("bigclaim.npy", &npy_claiming(99999, 99999));
@@ -1446,7 +1448,7 @@ fn replaced_images_are_not_read_from_a_stale_feature_cache() {
     );
     // Replace one training image with other content, under the same name.
     let img = Plane::from_fn(48, 48, |x, y| ((x ^ y) % 7) as f32 / 7.0);
-    dme::imageio::write_grey_png(&dir.join("set/images/0.png"), &img, 8).unwrap();
+    dme::internals::imageio::write_grey_png(&dir.join("set/images/0.png"), &img, 8).unwrap();
     assert_eq!(
         train("c.rtf"),
         first + 1,
@@ -1472,7 +1474,10 @@ fn concurrent_writers_of_one_output_leave_a_whole_map() {
     for c in children {
         assert!(c.wait_with_output().unwrap().status.success());
     }
-    let map = dme::imageio::read_map(&dir.join("m.exr"), dme::imageio::MapCheck::of_size(64, 48));
+    let map = dme::internals::imageio::read_map(
+        &dir.join("m.exr"),
+        dme::internals::imageio::MapCheck::of_size(64, 48),
+    );
     assert!(map.is_ok(), "{map:?}");
     assert!(!partial_entries(&dir).iter().any(|n| n.ends_with(".part")));
 }

@@ -3,10 +3,10 @@
 
 use std::path::Path;
 
-use dme::dataset::realistic::rgbd::{render_layered, RgbdScene, ThinLens};
-use dme::dataset::synthetic::deadleaves::{dead_leaves, DeadLeavesConfig};
-use dme::imageio::transfer::linear_to_srgb;
-use dme::imageio::{load_image, write_exr, write_grey_png};
+use dme::internals::dataset::realistic::rgbd::{render_layered, RgbdScene, ThinLens};
+use dme::internals::dataset::synthetic::deadleaves::{dead_leaves, DeadLeavesConfig};
+use dme::internals::imageio::transfer::linear_to_srgb;
+use dme::internals::imageio::{load_image, write_exr, write_grey_png};
 use dme::Plane;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -38,7 +38,7 @@ fn scene(near: f32, far: f32) -> RgbdScene {
         } else {
             back.get(x, y)
         };
-        dme::imageio::transfer::srgb_to_linear(v)
+        dme::internals::imageio::transfer::srgb_to_linear(v)
     });
     let disparity = Plane::from_fn(n, n, |x, y| {
         if inside(x, y) {
@@ -97,9 +97,12 @@ fn magnified_blur_matches_the_scene_rendered_at_f_times_the_radii() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let magnified = load_image(&out).unwrap();
         assert_eq!(magnified.bit_depth, 16);
-        let psnr = dme::apps::metrics::psnr(&magnified.channels, std::slice::from_ref(&target));
-        let before =
-            dme::apps::metrics::psnr(std::slice::from_ref(&blurry), std::slice::from_ref(&target));
+        let psnr =
+            dme::internals::apps::metrics::psnr(&magnified.channels, std::slice::from_ref(&target));
+        let before = dme::internals::apps::metrics::psnr(
+            std::slice::from_ref(&blurry),
+            std::slice::from_ref(&target),
+        );
         eprintln!("F = {factor}: PSNR {psnr:.2} dB against the F× render (input {before:.2} dB)");
         assert!(psnr >= 30.0, "F = {factor}: PSNR {psnr:.2} dB");
         assert!(

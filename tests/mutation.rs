@@ -66,9 +66,9 @@ fn seeds(dir: &Path) -> Vec<(String, Vec<u8>, Vec<&'static str>)> {
     };
     img.save(dir.join("photo.png")).unwrap();
     let map = dme::Plane::from_fn(40, 32, |x, _| 0.5 + x as f32 / 16.0);
-    dme::imageio::write_map(&dir.join("seed.exr"), &map).unwrap();
-    dme::imageio::write_map(&dir.join("seed.npy"), &map).unwrap();
-    dme::imageio::write_map(&dir.join("seed16.png"), &map).unwrap();
+    dme::internals::imageio::write_map(&dir.join("seed.exr"), &map).unwrap();
+    dme::internals::imageio::write_map(&dir.join("seed.npy"), &map).unwrap();
+    dme::internals::imageio::write_map(&dir.join("seed16.png"), &map).unwrap();
     let estimate = vec!["estimate", "{}", "-o", "out.exr", "-m", "ml"];
     let with_map = vec!["detect", "photo.png", "--map", "{}", "-o", "mask.png"];
     vec![

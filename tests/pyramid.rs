@@ -2,7 +2,7 @@
 //! level, sharp detail from the fine one, the map comes back at the input's size, and a large
 //! photograph stays within a memory bound.
 
-use dme::pyramid::{LevelReport, PyramidOptions};
+use dme::internals::pyramid::{LevelReport, PyramidOptions};
 use dme::{EstimateOptions, Method, Plane, Timings};
 
 use crate::hostile::limited_dme;
@@ -11,9 +11,9 @@ fn scene(side: usize, seed: u64) -> Plane {
     use rand::SeedableRng;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     // The same dead-leaves scene at 4× scale: 4× larger discs, as a photograph of it would be.
-    let cfg = dme::dataset::synthetic::DeadLeavesConfig::default();
-    dme::dataset::synthetic::dead_leaves_scaled(side / 4, 4, &cfg, &mut rng)
-        .map(dme::imageio::transfer::srgb_to_linear)
+    let cfg = dme::internals::dataset::synthetic::DeadLeavesConfig::default();
+    dme::internals::dataset::synthetic::dead_leaves_scaled(side / 4, 4, &cfg, &mut rng)
+        .map(dme::internals::imageio::transfer::srgb_to_linear)
 }
 
 fn ml_map(image: &Plane) -> (Plane, Vec<LevelReport>) {
@@ -22,7 +22,7 @@ fn ml_map(image: &Plane) -> (Plane, Vec<LevelReport>) {
         ..EstimateOptions::default()
     };
     let mut reports = Vec::new();
-    let map = dme::pipeline::estimate_with_levels(
+    let map = dme::internals::pipeline::estimate_with_levels(
         image,
         Method::Ml,
         &options,
@@ -30,7 +30,8 @@ fn ml_map(image: &Plane) -> (Plane, Vec<LevelReport>) {
         &mut Timings::default(),
         &mut reports,
     )
-    .unwrap();
+    .unwrap()
+    .into_radii();
     (map, reports)
 }
 
@@ -44,7 +45,8 @@ fn median(p: &Plane) -> f32 {
 fn a_20_px_blur_is_read_from_a_coarse_level_and_sharp_detail_from_the_fine_one() {
     let sharp = scene(512, 3);
     let blurred =
-        dme::blur::gather_blur_up_to(&sharp, &Plane::filled(512, 512, 20.0), 20.0).unwrap();
+        dme::internals::blur::gather_blur_up_to(&sharp, &Plane::filled(512, 512, 20.0), 20.0)
+            .unwrap();
     let (map, levels) = ml_map(&blurred);
     assert_eq!((map.width, map.height), (512, 512));
     let m = median(&map);
@@ -79,6 +81,10 @@ fn a_24_megapixel_photograph_stays_within_the_memory_bound() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", crate::util::stderr(&o));
-    let map = dme::imageio::read_map(&out, dme::imageio::MapCheck::of_size(6000, 4000)).unwrap();
+    let map = dme::internals::imageio::read_map(
+        &out,
+        dme::internals::imageio::MapCheck::of_size(6000, 4000),
+    )
+    .unwrap();
     assert!(map.data.iter().all(|r| r.is_finite() && *r >= 0.5));
 }

@@ -7,11 +7,11 @@ use std::path::PathBuf;
 
 use crate::util::tree;
 
-use dme::dataset::realistic::{
+use dme::internals::dataset::realistic::{
     bundled_realistic_set, write_realistic_set, RealisticOptions, COMPLETE_MARKER,
 };
-use dme::dataset::synthetic::BlurSpace;
-use dme::dataset::Dataset;
+use dme::internals::dataset::synthetic::BlurSpace;
+use dme::internals::dataset::Dataset;
 
 fn small(seed: u64) -> RealisticOptions {
     RealisticOptions {
@@ -61,8 +61,8 @@ fn both_datasets_open_and_hold_what_the_benchmark_needs() {
         assert!(lo >= 0.5 && hi <= 6.0, "{lo}..{hi}");
         assert!(hi > lo, "a crop of the scene has more than one depth");
         // RGB images; the noisy copy differs by about σ = 1/255 (8-bit rounding on top).
-        let ci = dme::imageio::load_image(&clean.image_path(ce)).unwrap();
-        let ni = dme::imageio::load_image(&noisy.image_path(ne)).unwrap();
+        let ci = dme::internals::imageio::load_image(&clean.image_path(ce)).unwrap();
+        let ni = dme::internals::imageio::load_image(&noisy.image_path(ne)).unwrap();
         assert_eq!(ci.channels.len(), 3);
         let diffs: Vec<f32> = ci.channels[1]
             .data
@@ -77,7 +77,9 @@ fn both_datasets_open_and_hold_what_the_benchmark_needs() {
             rms * 255.0
         );
         // The sharp reference is the unblurred crop: it differs from the render where r > 0.5.
-        let sharp = dme::imageio::load_image(&clean.dir.join(ce.sharp.as_ref().unwrap())).unwrap();
+        let sharp =
+            dme::internals::imageio::load_image(&clean.dir.join(ce.sharp.as_ref().unwrap()))
+                .unwrap();
         assert_eq!(sharp.width(), 64);
     }
 }
@@ -90,14 +92,17 @@ fn linear_light_sets_are_clean_and_a_cameras() {
     let camera = Dataset::open(&dir.path().join("camera")).unwrap();
     assert!(!dir.path().join("noisy").exists());
     for set in [&clean, &camera] {
-        assert_eq!(set.manifest.transfer, Some(dme::imageio::Transfer::Srgb));
+        assert_eq!(
+            set.manifest.transfer,
+            Some(dme::internals::imageio::Transfer::Srgb)
+        );
     }
     for (ce, ne) in clean.manifest.entries.iter().zip(&camera.manifest.entries) {
         assert_eq!(ce.condition.as_deref(), Some("clean"));
         assert_eq!(ne.condition.as_deref(), Some("noise+jpeg"));
         assert!(ne.camera.is_some());
-        let ci = dme::imageio::load_image(&clean.image_path(ce)).unwrap();
-        let ni = dme::imageio::load_image(&camera.image_path(ne)).unwrap();
+        let ci = dme::internals::imageio::load_image(&clean.image_path(ce)).unwrap();
+        let ni = dme::internals::imageio::load_image(&camera.image_path(ne)).unwrap();
         let rms = (ci.channels[1]
             .data
             .iter()

@@ -10,7 +10,7 @@ fn synth_realistic_writes_clean_and_noisy_datasets() {
     let o = run(&["synth", "--realistic", "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     for version in ["clean", "camera"] {
-        let ds = dme::dataset::Dataset::open(&out.join(version)).unwrap();
+        let ds = dme::internals::dataset::Dataset::open(&out.join(version)).unwrap();
         assert_eq!(ds.manifest.entries.len(), 22, "{version}");
     }
     let out = dir.path().join("paper");
@@ -24,7 +24,7 @@ fn synth_realistic_writes_clean_and_noisy_datasets() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     for version in ["clean", "noisy"] {
-        let ds = dme::dataset::Dataset::open(&out.join(version)).unwrap();
+        let ds = dme::internals::dataset::Dataset::open(&out.join(version)).unwrap();
         assert_eq!(ds.manifest.entries.len(), 22, "{version}");
         for e in &ds.manifest.entries {
             assert!(e.sharp.is_some(), "deblurring needs the sharp source");
@@ -32,8 +32,8 @@ fn synth_realistic_writes_clean_and_noisy_datasets() {
             assert!(gt.data.iter().all(|r| (0.5..=6.0).contains(r)));
         }
     }
-    let clean = dme::dataset::Dataset::open(&out.join("clean")).unwrap();
-    let noisy = dme::dataset::Dataset::open(&out.join("noisy")).unwrap();
+    let clean = dme::internals::dataset::Dataset::open(&out.join("clean")).unwrap();
+    let noisy = dme::internals::dataset::Dataset::open(&out.join("noisy")).unwrap();
     assert!(noisy
         .manifest
         .entries

@@ -1,8 +1,8 @@
 //! RTF training on a tiny constructed problem: uniform-blur accuracy, monotone growth,
 //! eigenvalue bounds, determinism across thread counts, and the model file format.
 
-use dme::rtf::factors::leaf_eigenvalues;
-use dme::rtf::{self, BaseInputs, Model, Preset, RtfConfig, TrainSample};
+use dme::internals::rtf::factors::leaf_eigenvalues;
+use dme::internals::rtf::{self, BaseInputs, Model, Preset, RtfConfig, TrainSample};
 use dme::Plane;
 
 /// Deterministic pseudo-random numbers in [-1, 1).

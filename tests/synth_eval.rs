@@ -65,7 +65,7 @@ fn manifest_has_kinds_splits_and_noise() {
         ],
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    let ds = dme::dataset::Dataset::open(&out).unwrap();
+    let ds = dme::internals::dataset::Dataset::open(&out).unwrap();
     let m = &ds.manifest;
     assert_eq!(m.entries.len(), 9);
     for kind in ["uniform", "piecewise", "gradual"] {
@@ -83,7 +83,7 @@ fn manifest_has_kinds_splits_and_noise() {
         let gt = ds.ground_truth(e).unwrap();
         let (lo, hi) = gt.min_max();
         assert!(lo >= 0.5 && hi <= 6.0);
-        let img = dme::imageio::load_image(&ds.image_path(e)).unwrap();
+        let img = dme::internals::imageio::load_image(&ds.image_path(e)).unwrap();
         assert!(img.is_grey() && img.bit_depth == 16 && img.width() == 48);
     }
 }
@@ -98,7 +98,7 @@ fn layered_kind_joins_the_paper_kinds_in_equal_numbers_and_repeats() {
         assert!(o.status.success(), "{}", stderr(&o));
     }
     assert_eq!(tree(&a), tree(&b), "same seed, different layered set");
-    let ds = dme::dataset::Dataset::open(&a).unwrap();
+    let ds = dme::internals::dataset::Dataset::open(&a).unwrap();
     let m = &ds.manifest;
     assert_eq!(m.generator["layered"], true);
     for kind in ["uniform", "piecewise", "gradual", "layered"] {
@@ -110,7 +110,7 @@ fn layered_kind_joins_the_paper_kinds_in_equal_numbers_and_repeats() {
         let gt = ds.ground_truth(e).unwrap();
         let (lo, hi) = gt.min_max();
         assert!(lo >= 0.5 && hi <= 6.0, "{lo} {hi}");
-        let img = dme::imageio::load_luminance(&ds.image_path(e)).unwrap();
+        let img = dme::internals::imageio::load_luminance(&ds.image_path(e)).unwrap();
         assert_eq!((img.width, img.height), (48, 48));
     }
 }
@@ -140,7 +140,9 @@ fn synth_from_a_source_folder_and_screening() {
         ],
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    let m = dme::dataset::Dataset::open(&out).unwrap().manifest;
+    let m = dme::internals::dataset::Dataset::open(&out)
+        .unwrap()
+        .manifest;
     assert_eq!(m.generator["sources"], root.display().to_string());
 
     // A flat photograph never passes the sharpness screen.

@@ -2,13 +2,13 @@
 //! overlapping tiles with the photograph's noise level gives the same map as one run, to far
 //! below the map's own error.
 
-use dme::plane::Plane;
-use dme::rtf::Model;
-use dme::tiling::{estimate_tiled, TILE_MARGIN};
+use dme::internals::rtf::Model;
+use dme::internals::tiling::{estimate_tiled, TILE_MARGIN};
+use dme::Plane;
 use dme::Timings;
 
 fn photograph() -> Plane {
-    let img = dme::imageio::load_luminance(&crate::util::fixture("coffee.png")).unwrap();
+    let img = dme::internals::imageio::load_luminance(&crate::util::fixture("coffee.png")).unwrap();
     img.crop(40, 20, 300, 260)
 }
 
@@ -16,7 +16,7 @@ fn photograph() -> Plane {
 fn the_rtf_on_tiles_matches_the_whole_image() {
     let img = photograph();
     let mut model = Model::embedded(false).expect("shipped RTF model");
-    let sigma = dme::likelihood::noise::estimate_noise_sigma(&img);
+    let sigma = dme::internals::likelihood::noise::estimate_noise_sigma(&img);
     model.config.likelihood.noise_sigma = Some(sigma);
     let mut t = Timings::default();
     let whole = model.estimate(&img, &mut t).unwrap();

@@ -3,8 +3,8 @@
 use std::path::Path;
 use std::process::Command;
 
-use dme::dataset::manifest::MANIFEST_VERSION;
-use dme::dataset::{Dataset, Entry, Manifest};
+use dme::internals::dataset::manifest::MANIFEST_VERSION;
+use dme::internals::dataset::{Dataset, Entry, Manifest};
 use dme::Plane;
 
 /// The binary, with its cache in `cache` (not the user's).
@@ -34,8 +34,12 @@ fn tiny_dataset(dir: &Path) {
             0.5 + 0.4 * (((x * (i + 2) + y) / 3) % 2) as f32 - 0.2
         });
         let id = format!("u{i}");
-        dme::imageio::write_grey_png(&dir.join(format!("{id}.png")), &img, 8).unwrap();
-        dme::imageio::write_exr(&dir.join(format!("{id}.exr")), &Plane::filled(48, 48, r)).unwrap();
+        dme::internals::imageio::write_grey_png(&dir.join(format!("{id}.png")), &img, 8).unwrap();
+        dme::internals::imageio::write_exr(
+            &dir.join(format!("{id}.exr")),
+            &Plane::filled(48, 48, r),
+        )
+        .unwrap();
         entries.push(Entry {
             id: id.clone(),
             image: format!("{id}.png"),
@@ -84,7 +88,7 @@ fn train_writes_a_loadable_model_and_caches_features() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("depth 1/1"), "progress per round: {err}");
-    let model = dme::rtf::Model::load(&out).unwrap();
+    let model = dme::internals::rtf::Model::load(&out).unwrap();
     assert_eq!(model.config.train.seed, 3);
     assert_eq!(model.config.train.depth, 1);
     let features = cache.join("dme").join("features");
@@ -108,7 +112,7 @@ fn train_writes_a_loadable_model_and_caches_features() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("stage 1 (given)"), "{err}");
-    let stacked = dme::rtf::Model::load(&two).unwrap();
+    let stacked = dme::internals::rtf::Model::load(&two).unwrap();
     assert_eq!(stacked.stages.len(), 2);
     assert_eq!(stacked.stages[0], model.stages[0]);
     assert_eq!(stacked.config.stages, 2);
@@ -164,7 +168,9 @@ fn train_refuses_bad_input_without_partial_output() {
 
     let bad = dir.path().join("bad.rtf");
     std::fs::write(&bad, b"DMERTF\r\n\x01\x00").unwrap();
-    let err = dme::rtf::Model::load(&bad).unwrap_err().to_string();
+    let err = dme::internals::rtf::Model::load(&bad)
+        .unwrap_err()
+        .to_string();
     assert!(
         err.contains("bad.rtf") && err.contains("truncated"),
         "{err}"

@@ -5,18 +5,18 @@
 //!
 //! `cargo run --release --example deblur_loss -- DATASET N [MODEL]` (default: the shipped full
 //! model).
-use dme::pipeline::{estimate, EstimateOptions, Method};
+use dme::internals::pipeline::{estimate, EstimateOptions, Method};
 fn main() {
     let a: Vec<String> = std::env::args().collect();
-    let ds = dme::dataset::Dataset::open(std::path::Path::new(&a[1])).unwrap();
+    let ds = dme::internals::dataset::Dataset::open(std::path::Path::new(&a[1])).unwrap();
     let n: usize = a[2].parse().unwrap();
     let full = match a.get(3) {
-        Some(path) => dme::rtf::Model::load(std::path::Path::new(path)).unwrap(),
-        None => dme::rtf::Model::embedded(true).unwrap(),
+        Some(path) => dme::internals::rtf::Model::load(std::path::Path::new(path)).unwrap(),
+        None => dme::internals::rtf::Model::embedded(true).unwrap(),
     };
     let opts = EstimateOptions::default();
     // DESIGN.md §7's plain B, with no map erosion: what the README's breakdown measured.
-    let cfg = dme::apps::deblur::DeblurConfig {
+    let cfg = dme::internals::apps::deblur::DeblurConfig {
         map_erosion: 0,
         in_focus_blur: 0.0,
         ..Default::default()
@@ -26,8 +26,9 @@ fn main() {
     let mut count = vec![0usize; bins.len()];
     let mut tot_pix = 0usize;
     for e in ds.split(None).take(n) {
-        let blurry = dme::imageio::load_image(&ds.image_path(e)).unwrap();
-        let sharp = dme::imageio::load_image(&ds.dir.join(e.sharp.as_ref().unwrap())).unwrap();
+        let blurry = dme::internals::imageio::load_image(&ds.image_path(e)).unwrap();
+        let sharp =
+            dme::internals::imageio::load_image(&ds.dir.join(e.sharp.as_ref().unwrap())).unwrap();
         let lum = blurry.encoded_luminance();
         let gt = ds.ground_truth(e).unwrap();
         let ours = estimate(
@@ -37,9 +38,12 @@ fn main() {
             Some(&full),
             &mut dme::Timings::default(),
         )
-        .unwrap();
-        let (xo, _) = dme::apps::deblur::deblur_planes(&blurry.channels, &ours, &cfg).unwrap();
-        let (xt, _) = dme::apps::deblur::deblur_planes(&blurry.channels, &gt, &cfg).unwrap();
+        .unwrap()
+        .into_radii();
+        let (xo, _) =
+            dme::internals::apps::deblur::deblur_planes(&blurry.channels, &ours, &cfg).unwrap();
+        let (xt, _) =
+            dme::internals::apps::deblur::deblur_planes(&blurry.channels, &gt, &cfg).unwrap();
         for i in 0..gt.data.len() {
             let mut d = 0f64;
             for c in 0..3 {

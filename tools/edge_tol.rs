@@ -4,7 +4,7 @@
 //!
 //! `cargo run --release --example edge_tol -- REPS IMAGE...` (REPS = 0: accuracy only). The
 //! tight reference is cached as /tmp/edge_ref_<name>_<w>x<h>.bin; delete it to recompute.
-use dme::edge::{all_bases, structure_guided, variance_ratio, zhuo_sim, EdgeConfig};
+use dme::internals::edge::{all_bases, structure_guided, variance_ratio, zhuo_sim, EdgeConfig};
 use std::time::Instant;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -28,7 +28,7 @@ fn main() {
     }
     let reps: usize = a[1].parse().expect("REPS must be a number");
     for path in &a[2..] {
-        let img = dme::imageio::load_luminance(std::path::Path::new(path)).unwrap();
+        let img = dme::internals::imageio::load_luminance(std::path::Path::new(path)).unwrap();
         let name = std::path::Path::new(path)
             .file_stem()
             .unwrap()

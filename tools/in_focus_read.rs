@@ -4,8 +4,8 @@
 //! itself, with the in-focus blur off (c = 0) and at the default; then the same over all of them.
 //!
 //! `cargo run --release --example in_focus_read -- ../shared/data/sharp/kodak24/*.png`
-use dme::apps::{deblur_planes, metrics::psnr, DeblurConfig};
-use dme::imageio::load_image;
+use dme::internals::apps::{deblur_planes, metrics::psnr, DeblurConfig};
+use dme::internals::imageio::load_image;
 
 fn quartiles(values: &mut [f32]) -> [f32; 3] {
     values.sort_by(f32::total_cmp);
@@ -13,7 +13,7 @@ fn quartiles(values: &mut [f32]) -> [f32; 3] {
 }
 
 fn main() {
-    let model = dme::rtf::Model::embedded(true).expect("the shipped full model");
+    let model = dme::internals::rtf::Model::embedded(true).expect("the shipped full model");
     let settings = [0.0, DeblurConfig::default().in_focus_blur];
     let mut psnr_sum = [0.0f64; 2];
     let mut radii = Vec::new();

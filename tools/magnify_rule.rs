@@ -4,8 +4,8 @@
 //! a on a 0.05 px grid.
 //!
 //! `cargo run --release --example magnify_rule`
-use dme::blur::gather_blur_up_to;
-use dme::dataset::synthetic::deadleaves::{dead_leaves, DeadLeavesConfig};
+use dme::internals::blur::gather_blur_up_to;
+use dme::internals::dataset::synthetic::deadleaves::{dead_leaves, DeadLeavesConfig};
 use dme::Plane;
 use rand::SeedableRng;
 
@@ -21,7 +21,7 @@ fn main() {
             a.crop(m, m, n - 2 * m, n - 2 * m),
             b.crop(m, m, n - 2 * m, n - 2 * m),
         );
-        dme::apps::metrics::psnr(&[a], &[b])
+        dme::internals::apps::metrics::psnr(&[a], &[b])
     };
     println!("   r     F   moment a / dB    support a / dB    best a / dB");
     for &r in &[1.0f32, 1.5, 2.0, 3.0, 4.0] {

@@ -1,8 +1,8 @@
 // Probe: ML maps with different fixed-point budgets against a converged reference.
-use dme::likelihood::{compute_feature, LikelihoodConfig};
+use dme::internals::likelihood::{compute_feature, LikelihoodConfig};
 fn main() {
     let a: Vec<String> = std::env::args().collect();
-    let img = dme::imageio::load_luminance(std::path::Path::new(&a[1])).unwrap();
+    let img = dme::internals::imageio::load_luminance(std::path::Path::new(&a[1])).unwrap();
     let run = |it: usize, tol: f32| {
         let cfg = LikelihoodConfig {
             k: 5,

@@ -7,14 +7,14 @@ use std::time::Instant;
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     let model = match a.get(3).filter(|m| !m.is_empty()) {
-        Some(m) => dme::rtf::Model::load(Path::new(m)).unwrap(),
-        None => dme::rtf::Model::embedded(false).unwrap(),
+        Some(m) => dme::internals::rtf::Model::load(Path::new(m)).unwrap(),
+        None => dme::internals::rtf::Model::embedded(false).unwrap(),
     };
     let reps: usize = a.get(4).map_or(5, |r| r.parse().unwrap());
-    let base = dme::rtf::data::cached_base_inputs(
+    let base = dme::internals::rtf::data::cached_base_inputs(
         Path::new(&a[1]),
         "probe",
-        &dme::imageio::InputTransfer::Encoded,
+        &dme::internals::imageio::InputTransfer::Encoded,
         Some(Path::new(&a[2])),
         &model.config,
     )

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use dme::apps::DeblurConfig;
+use dme::internals::apps::DeblurConfig;
 use dme::{EstimateOptions, Method, Plane, Timings};
 
 #[derive(clap::Args)]
@@ -75,7 +75,7 @@ pub struct MapSource {
 pub fn run(args: Args) -> anyhow::Result<()> {
     // The output name and the settings are checked before the photograph is even read, the
     // output format against the photograph before its map is estimated.
-    dme::imageio::PhotoFormat::from_path(&args.output)?;
+    dme::internals::imageio::PhotoFormat::from_path(&args.output)?;
     let cfg = DeblurConfig {
         lambda: args.lambda,
         alpha: args.alpha,
@@ -91,12 +91,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut timings = Timings::default();
     let input = &args.source.input;
     let image = timings.time("load", || args.source.read.load(input))?;
-    dme::imageio::check_writable(&args.output, &image)?;
+    dme::internals::imageio::check_writable(&args.output, &image)?;
     let map = args.source.obtain_map(&image, &mut timings)?;
     let (sharp, stats) = timings
-        .time("deblur", || dme::apps::deblur_image(&image, &map, &cfg))
+        .time("deblur", || {
+            dme::internals::apps::deblur_image(&image, &map, &cfg)
+        })
         .with_context(|| format!("{}", input.display()))?;
-    timings.time("write", || dme::imageio::write_image(&args.output, &sharp))?;
+    timings.time("write", || {
+        dme::internals::imageio::write_image(&args.output, &sharp)
+    })?;
     if args.timings {
         eprintln!(
             "{}:\n{}CG iterations per IRLS pass: {:?}",
@@ -126,7 +130,7 @@ pub(super) fn check_deblur_flags(cfg: &DeblurConfig, prefix: &str) -> anyhow::Re
 }
 
 pub(super) fn require_png(path: &Path) -> anyhow::Result<()> {
-    if dme::imageio::lowercase_extension(path).as_deref() != Some("png") {
+    if dme::internals::imageio::lowercase_extension(path).as_deref() != Some("png") {
         bail!(
             "{}: the output is written as PNG: use a .png name",
             path.display()
@@ -138,7 +142,7 @@ pub(super) fn require_png(path: &Path) -> anyhow::Result<()> {
 impl MapSource {
     /// Refuse `output` if it is the photograph, the map or the model.
     pub(super) fn check_output(&self, output: &Path, role: &str) -> anyhow::Result<()> {
-        let mut guard = dme::imageio::Protected::new();
+        let mut guard = dme::internals::imageio::Protected::new();
         guard.input(&self.input, "input photograph");
         if let Some(m) = &self.map {
             guard.input(m, "map");
@@ -146,7 +150,7 @@ impl MapSource {
         if let Some(m) = &self.model {
             guard.input(m, "model");
         }
-        dme::imageio::check_output_path(output)?;
+        dme::internals::imageio::check_output_path(output)?;
         guard.check_output(output, role)?;
         if self.map.is_some() && (self.method.is_some() || self.model.is_some()) {
             bail!("--map gives the map: --method and --model are for estimating one instead");
@@ -158,13 +162,15 @@ impl MapSource {
     /// its pixels) or estimated with the chosen method.
     pub(super) fn obtain_map(
         &self,
-        image: &dme::imageio::ColorImage,
+        image: &dme::internals::imageio::ColorImage,
         timings: &mut Timings,
     ) -> anyhow::Result<Plane> {
         let input = &self.input;
         if let Some(path) = &self.map {
-            let check = dme::imageio::MapCheck::of_size(image.width(), image.height());
-            return Ok(timings.time("load map", || dme::imageio::read_map(path, check))?);
+            let check = dme::internals::imageio::MapCheck::of_size(image.width(), image.height());
+            return Ok(timings.time("load map", || {
+                dme::internals::imageio::read_map(path, check)
+            })?);
         }
         let method = self.method.unwrap_or_else(super::estimate::default_method);
         let model = super::estimate::load_model(method, self.model.as_deref())?;
@@ -176,6 +182,6 @@ impl MapSource {
         };
         let map = dme::estimate(&luminance, method, &options, model.as_ref(), timings)
             .with_context(|| format!("{}", input.display()))?;
-        Ok(map)
+        Ok(map.into_radii())
     }
 }

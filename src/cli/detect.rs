@@ -27,10 +27,10 @@ pub struct Args {
     #[arg(long, default_value = "radius")]
     rule: RuleName,
     /// With --rule radius: τ in pixels.
-    #[arg(long, value_name = "PX", default_value_t = dme::apps::detect::DEFAULT_RADIUS)]
+    #[arg(long, value_name = "PX", default_value_t = dme::internals::apps::detect::DEFAULT_RADIUS)]
     radius: f32,
     /// With --rule beta: τ's position β in [0, 1] between the map's minimum and maximum.
-    #[arg(long, default_value_t = dme::apps::detect::DEFAULT_BETA)]
+    #[arg(long, default_value_t = dme::internals::apps::detect::DEFAULT_BETA)]
     beta: f32,
 }
 
@@ -46,23 +46,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&args.beta) {
         bail!("--beta {} is outside [0, 1]", args.beta);
     }
-    if !(0.5..=dme::imageio::MAX_MAP_RADIUS).contains(&args.radius) {
+    if !(0.5..=dme::internals::imageio::MAX_MAP_RADIUS).contains(&args.radius) {
         bail!(
             "--radius {} is outside [0.5, {}] px",
             args.radius,
-            dme::imageio::MAX_MAP_RADIUS
+            dme::internals::imageio::MAX_MAP_RADIUS
         );
     }
     let rule = match args.rule {
-        RuleName::Radius => dme::apps::detect::Rule::Radius(args.radius),
-        RuleName::Otsu => dme::apps::detect::Rule::Otsu,
-        RuleName::Beta => dme::apps::detect::Rule::Beta(args.beta),
+        RuleName::Radius => dme::internals::apps::detect::Rule::Radius(args.radius),
+        RuleName::Otsu => dme::internals::apps::detect::Rule::Otsu,
+        RuleName::Beta => dme::internals::apps::detect::Rule::Beta(args.beta),
     };
     args.source.check_output(&args.output, "mask")?;
     let mut timings = Timings::default();
     let image = args.source.read.load(&args.source.input)?;
     let map = args.source.obtain_map(&image, &mut timings)?;
-    let mask = dme::apps::detect::mask_by_rule(&map, &rule);
-    dme::apps::detect::write_mask(&args.output, &mask)?;
+    let mask = dme::internals::apps::detect::mask_by_rule(&map, &rule);
+    dme::internals::apps::detect::write_mask(&args.output, &mask)?;
     Ok(())
 }

@@ -3,8 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use dme::batch::{Job, Shard};
-use dme::imageio::{MapFormat, MapMetadata, Protected, Units};
+use dme::internals::batch::{Job, Shard};
+use dme::internals::imageio::{MapFormat, MapMetadata, Protected, Units};
 use dme::{EstimateOptions, Method, Timings};
 
 #[derive(clap::Args)]
@@ -86,7 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         confidence: args
             .confidence
             .iter()
-            .map(|_| dme::confidence::Cue::default())
+            .map(|_| dme::internals::confidence::Cue::default())
             .collect(),
         ..args.likelihood.options()
     };
@@ -111,7 +111,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !batch {
         // One photograph: its own bar, in pixels analysed over the pyramid's levels.
         let options = EstimateOptions {
-            progress: Some(dme::progress::percent_bar("estimate")),
+            progress: Some(dme::internals::progress::percent_bar("estimate")),
             ..options.clone()
         };
         let context = RunContext {
@@ -129,7 +129,7 @@ struct RunContext<'a> {
     model_name: Option<String>,
     args: &'a Args,
     options: &'a EstimateOptions,
-    model: Option<&'a dme::rtf::Model>,
+    model: Option<&'a dme::internals::rtf::Model>,
 }
 
 fn run_batch(context: &RunContext, jobs: Vec<Job>) -> anyhow::Result<()> {
@@ -138,7 +138,7 @@ fn run_batch(context: &RunContext, jobs: Vec<Job>) -> anyhow::Result<()> {
     let (todo, skipped): (Vec<Job>, Vec<Job>) = jobs
         .into_iter()
         .partition(|j| !(args.skip_existing && j.output.is_file()));
-    let bar = dme::progress::progress_bar(true, todo.len() as u64, "estimate");
+    let bar = dme::internals::progress::progress_bar(true, todo.len() as u64, "estimate");
     let say = |line: String| {
         if bar.is_hidden() {
             eprintln!("{line}");
@@ -210,11 +210,11 @@ fn plan(args: &Args, batch: bool) -> anyhow::Result<(Vec<Job>, Option<PathBuf>)>
         if !matches!(args.format.as_str(), "exr" | "png" | "npy") {
             bail!("--format {}: use exr, png or npy", args.format);
         }
-        let inputs = dme::batch::collect_inputs(&args.inputs, args.glob.as_deref())?;
+        let inputs = dme::internals::batch::collect_inputs(&args.inputs, args.glob.as_deref())?;
         if inputs.is_empty() {
             bail!("no photographs found in the inputs (PNG, JPEG, TIFF or EXR files)");
         }
-        let jobs = dme::batch::plan(&inputs, &args.output, &args.format)?;
+        let jobs = dme::internals::batch::plan(&inputs, &args.output, &args.format)?;
         match args.shard {
             Some(shard) => shard.take(jobs),
             None => jobs,
@@ -224,19 +224,19 @@ fn plan(args: &Args, batch: bool) -> anyhow::Result<(Vec<Job>, Option<PathBuf>)>
             bail!("--glob, --shard and --skip-existing are for several inputs or a folder");
         }
         MapFormat::from_path(&args.output)?;
-        dme::imageio::check_output_path(&args.output)?;
+        dme::internals::imageio::check_output_path(&args.output)?;
         if let Some(p) = &args.preview {
-            if dme::imageio::lowercase_extension(p).as_deref() != Some("png") {
+            if dme::internals::imageio::lowercase_extension(p).as_deref() != Some("png") {
                 bail!(
                     "{}: the preview is written as PNG: use a .png name",
                     p.display()
                 );
             }
-            dme::imageio::check_output_path(p)?;
+            dme::internals::imageio::check_output_path(p)?;
         }
         if let Some(c) = &args.confidence {
             MapFormat::from_path(c)?;
-            dme::imageio::check_output_path(c)?;
+            dme::internals::imageio::check_output_path(c)?;
         }
         vec![Job {
             input: args.inputs[0].clone(),
@@ -249,7 +249,10 @@ fn plan(args: &Args, batch: bool) -> anyhow::Result<(Vec<Job>, Option<PathBuf>)>
     for job in &jobs {
         guard.check_output(&job.output, "map")?;
         if MapFormat::from_path(&job.output)? == MapFormat::Npy {
-            guard.check_output(&dme::imageio::npy_sidecar(&job.output), "map's metadata")?;
+            guard.check_output(
+                &dme::internals::imageio::npy_sidecar(&job.output),
+                "map's metadata",
+            )?;
         }
     }
     if let Some(p) = &args.preview {
@@ -259,7 +262,10 @@ fn plan(args: &Args, batch: bool) -> anyhow::Result<(Vec<Job>, Option<PathBuf>)>
         if let Some(c) = confidence_path(args, job) {
             guard.check_output(&c, "confidence")?;
             if MapFormat::from_path(&c)? == MapFormat::Npy {
-                guard.check_output(&dme::imageio::npy_sidecar(&c), "confidence's metadata")?;
+                guard.check_output(
+                    &dme::internals::imageio::npy_sidecar(&c),
+                    "confidence's metadata",
+                )?;
             }
         }
     }
@@ -281,9 +287,9 @@ fn confidence_path(args: &Args, job: &Job) -> Option<PathBuf> {
 /// RTF_K, else ML_2oris: the shipped full model measures the lowest error (docs/RESULTS.md);
 /// `--method rtf` is faster (no edge maps).
 pub fn default_method() -> Method {
-    if dme::rtf::Model::embedded(true).is_some() {
+    if dme::internals::rtf::Model::embedded(true).is_some() {
         Method::Full
-    } else if dme::rtf::Model::embedded(false).is_some() {
+    } else if dme::internals::rtf::Model::embedded(false).is_some() {
         Method::Rtf
     } else {
         Method::Ml
@@ -292,7 +298,10 @@ pub fn default_method() -> Method {
 
 /// The model of an RTF method: `path`, or the shipped one. A model file must be of the
 /// method's kind (the full method's has the edge basis, RTF_K's does not).
-pub fn load_model(method: Method, path: Option<&Path>) -> anyhow::Result<Option<dme::rtf::Model>> {
+pub fn load_model(
+    method: Method,
+    path: Option<&Path>,
+) -> anyhow::Result<Option<dme::internals::rtf::Model>> {
     if !method.needs_model() {
         if let Some(p) = path {
             bail!(
@@ -303,14 +312,14 @@ pub fn load_model(method: Method, path: Option<&Path>) -> anyhow::Result<Option<
         return Ok(None);
     }
     let Some(p) = path else {
-        return match dme::rtf::Model::embedded(method == Method::Full) {
+        return match dme::internals::rtf::Model::embedded(method == Method::Full) {
             Some(m) => Ok(Some(m)),
             None => bail!(
                 "method '{method}' needs a model: this build ships none, give one with --model FILE"
             ),
         };
     };
-    let model = dme::rtf::Model::load(p)?;
+    let model = dme::internals::rtf::Model::load(p)?;
     let has_edges = model.config.basis.uses_edges();
     if has_edges != (method == Method::Full) {
         let (is, other) = if has_edges {
@@ -329,7 +338,7 @@ pub fn load_model(method: Method, path: Option<&Path>) -> anyhow::Result<Option<
 /// What the map's metadata records of how it was estimated beyond the method.
 fn details(
     options: &EstimateOptions,
-    levels: &[dme::pyramid::LevelReport],
+    levels: &[dme::internals::pyramid::LevelReport],
 ) -> serde_json::Map<String, serde_json::Value> {
     let mut d = serde_json::Map::new();
     d.insert("max_radius".into(), options.pyramid.max_radius.into());
@@ -357,7 +366,7 @@ impl RunContext<'_> {
             ..self.options.clone()
         };
         let mut levels = Vec::new();
-        let dme::Estimate { map, confidence } = dme::pipeline::estimate_with_confidence(
+        let dme::Estimate { map, confidence } = dme::internals::pipeline::estimate_with_confidence(
             &image,
             self.method,
             &options,
@@ -366,6 +375,7 @@ impl RunContext<'_> {
             &mut levels,
         )
         .with_context(|| format!("{}", job.input.display()))?;
+        let map = map.into_radii();
         let confidence_file = confidence_path(args, job);
         for out in std::iter::once(&job.output).chain(confidence_file.as_ref()) {
             if let Some(dir) = out.parent() {
@@ -379,7 +389,7 @@ impl RunContext<'_> {
         // succeeded.
         if let Some(p) = preview {
             timings.time("preview", || {
-                dme::preview::write_preview_with(p, &map, confidence.first())
+                dme::internals::preview::write_preview_with(p, &map, confidence.first())
             })?;
         }
         let meta = MapMetadata {
@@ -403,11 +413,11 @@ impl RunContext<'_> {
                 ..meta.clone()
             };
             timings.time("write", || {
-                dme::imageio::write_map_with(path, confidence, &meta)
+                dme::internals::imageio::write_map_with(path, confidence, &meta)
             })?;
         }
         timings.time("write", || {
-            dme::imageio::write_map_with(&job.output, &map, &meta)
+            dme::internals::imageio::write_map_with(&job.output, &map, &meta)
         })?;
         if args.timings {
             eprintln!(

@@ -7,13 +7,13 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use dme::dataset::realistic::{noisy_name, space_name};
-use dme::dataset::Dataset;
-use dme::eval::{
+use dme::internals::dataset::realistic::{noisy_name, space_name};
+use dme::internals::dataset::Dataset;
+use dme::internals::eval::{
     condition_table, evaluate, kind_table, per_image_table, radius_table, sparsification_table,
     summary_table, EvalReport, Models,
 };
-use dme::rtf::Model;
+use dme::internals::rtf::Model;
 use dme::{EstimateOptions, Method};
 
 #[derive(clap::Args)]
@@ -67,7 +67,7 @@ pub struct Args {
         requires = "realistic",
         default_value = "linear"
     )]
-    blur_space: dme::dataset::synthetic::BlurSpace,
+    blur_space: dme::internals::dataset::synthetic::BlurSpace,
     /// With --realistic: only the noisy version (camera/ or noisy/).
     #[arg(long, requires = "realistic", conflicts_with = "clean")]
     noisy: bool,
@@ -85,24 +85,24 @@ pub struct Args {
     /// every method and the true map alike (0 = the maps as given; with
     /// --deblur-in-focus-blur 0 too, DESIGN.md §7's B).
     #[arg(long, value_name = "K", requires = "deblur",
-          default_value_t = dme::apps::DeblurConfig::default().map_erosion)]
+          default_value_t = dme::internals::apps::DeblurConfig::default().map_erosion)]
     deblur_erosion: usize,
     /// With --deblur: B uses √(r² − C²), for every method and the true map alike: the blur an
     /// estimated map reads at best focus is not deconvolved (0 = the radii as given).
     #[arg(long, value_name = "C", requires = "deblur",
-          default_value_t = dme::apps::DeblurConfig::default().in_focus_blur)]
+          default_value_t = dme::internals::apps::DeblurConfig::default().in_focus_blur)]
     deblur_in_focus_blur: f32,
     /// With --deblur: weight λ of the gradient prior (the paper's 2e-3).
     #[arg(long, value_name = "λ", requires = "deblur",
-          default_value_t = dme::apps::DeblurConfig::default().lambda)]
+          default_value_t = dme::internals::apps::DeblurConfig::default().lambda)]
     deblur_lambda: f32,
     /// With --deblur: IRLS passes.
     #[arg(long, value_name = "N", requires = "deblur",
-          default_value_t = dme::apps::DeblurConfig::default().irls_passes)]
+          default_value_t = dme::internals::apps::DeblurConfig::default().irls_passes)]
     deblur_passes: usize,
     /// With --deblur: CG stops at this residual relative to ‖Bᵀy‖.
     #[arg(long, value_name = "TOL", requires = "deblur",
-          default_value_t = dme::apps::DeblurConfig::default().cg_tolerance)]
+          default_value_t = dme::internals::apps::DeblurConfig::default().cg_tolerance)]
     deblur_cg_tolerance: f32,
     /// Blur-detection evaluation instead (paper Tables 11-12): best-β accuracy and area under
     /// the precision-recall curve per method. Ground truth: the dataset's maps (r > 1.5 px =
@@ -128,11 +128,11 @@ pub struct Args {
 
 /// A comma-separated cue list as one argument.
 #[derive(Clone, Debug)]
-struct CueList(Vec<dme::confidence::Cue>);
+struct CueList(Vec<dme::internals::confidence::Cue>);
 
 fn parse_cues(s: &str) -> Result<CueList, String> {
     if s.trim() == "all" {
-        return Ok(CueList(dme::confidence::Cue::all()));
+        return Ok(CueList(dme::internals::confidence::Cue::all()));
     }
     let cues = s
         .split(',')
@@ -196,7 +196,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             } else {
                 plot.clone()
             };
-            dme::apps::plot::write_sparsification_plot(&path, &report)?;
+            dme::internals::apps::plot::write_sparsification_plot(&path, &report)?;
             eprintln!("wrote {}", path.display());
         }
         reports.push((label.clone(), report));
@@ -217,17 +217,19 @@ fn run_applications(
     options: &EstimateOptions,
     split: Option<String>,
 ) -> anyhow::Result<()> {
-    use dme::eval::apps::*;
+    use dme::internals::eval::apps::*;
     let mut json = serde_json::Map::new();
     for (label, dir) in sets {
         let dataset = Dataset::open(dir)?;
         let cache = std::cell::RefCell::new(std::collections::HashMap::new());
-        let maps = |e: &dme::dataset::Entry, m: Method| -> dme::Result<dme::Plane> {
+        let maps = |e: &dme::internals::dataset::Entry, m: Method| -> dme::Result<dme::Plane> {
             if let Some(p) = cache.borrow().get(&(e.id.clone(), m)) {
                 return Ok(dme::Plane::clone(p));
             }
-            let (img, quantisation) =
-                dme::imageio::load_for_estimate(&dataset.image_path(e), &dataset.input_transfer())?;
+            let (img, quantisation) = dme::internals::imageio::load_for_estimate(
+                &dataset.image_path(e),
+                &dataset.input_transfer(),
+            )?;
             let options = EstimateOptions {
                 quantisation,
                 ..options.clone()
@@ -238,7 +240,8 @@ fn run_applications(
                 &options,
                 models.get(m),
                 &mut dme::Timings::default(),
-            )?;
+            )?
+            .into_radii();
             cache.borrow_mut().insert((e.id.clone(), m), map.clone());
             Ok(map)
         };
@@ -277,7 +280,7 @@ fn run_applications(
                 } else {
                     plot.clone()
                 };
-                dme::apps::plot::write_pr_plot(&path, &report)?;
+                dme::internals::apps::plot::write_pr_plot(&path, &report)?;
                 eprintln!("wrote {}", path.display());
             }
             json.insert(format!("{label}detect"), serde_json::to_value(&report)?);
@@ -286,7 +289,7 @@ fn run_applications(
     }
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&serde_json::Value::Object(json))?;
-        dme::imageio::write_atomic(path, |w| {
+        dme::internals::imageio::write_atomic(path, |w| {
             use std::io::Write;
             w.write_all(text.as_bytes())
                 .map_err(|e| dme::DmeError::output(path, e.to_string()).with_source(e))
@@ -295,8 +298,8 @@ fn run_applications(
     Ok(())
 }
 
-fn deblur_config(args: &Args) -> dme::apps::DeblurConfig {
-    dme::apps::DeblurConfig {
+fn deblur_config(args: &Args) -> dme::internals::apps::DeblurConfig {
+    dme::internals::apps::DeblurConfig {
         map_erosion: args.deblur_erosion,
         in_focus_blur: args.deblur_in_focus_blur,
         lambda: args.deblur_lambda,
@@ -309,7 +312,7 @@ fn deblur_config(args: &Args) -> dme::apps::DeblurConfig {
 /// `--json` and `--plot`, checked before the (long) evaluation: their folders exist, and
 /// neither lies inside a dataset evaluated (datasets are read-only to eval) or is a model.
 fn check_outputs(args: &Args, sets: &[(String, PathBuf)]) -> anyhow::Result<()> {
-    let mut guard = dme::imageio::Protected::new();
+    let mut guard = dme::internals::imageio::Protected::new();
     for (_, dir) in sets {
         guard.folder(dir, "dataset");
     }
@@ -320,7 +323,7 @@ fn check_outputs(args: &Args, sets: &[(String, PathBuf)]) -> anyhow::Result<()> 
         guard.input(m, "model");
     }
     if let Some(json) = &args.json {
-        dme::imageio::check_output_path(json)?;
+        dme::internals::imageio::check_output_path(json)?;
         guard.check_output(json, "JSON report")?;
     }
     if let Some(plot) = &args.plot {
@@ -331,7 +334,7 @@ fn check_outputs(args: &Args, sets: &[(String, PathBuf)]) -> anyhow::Result<()> 
         };
         super::deblur::require_png(plot)?;
         for p in plots {
-            dme::imageio::check_output_path(&p)?;
+            dme::internals::imageio::check_output_path(&p)?;
             guard.check_output(&p, "plot")?;
         }
     }
@@ -360,8 +363,8 @@ fn dataset_dirs(args: &Args, build: bool) -> anyhow::Result<Vec<(String, PathBuf
     }
     let base = match &args.dataset {
         Some(d) => d.clone(),
-        None if !build => dme::dataset::realistic::default_cache_dir(),
-        None => dme::dataset::realistic::bundled_realistic_set(None)
+        None if !build => dme::internals::dataset::realistic::default_cache_dir(),
+        None => dme::internals::dataset::realistic::bundled_realistic_set(None)
             .context("cannot build the bundled realistic set")?,
     };
     // The bundled set holds both blur spaces; a --dataset holds the one it was made in.
@@ -479,7 +482,7 @@ fn write_json(path: &Path, reports: &[(String, EvalReport)]) -> anyhow::Result<(
         serde_json::json!({ "sets": sets })
     };
     let text = serde_json::to_string_pretty(&value)?;
-    dme::imageio::write_atomic(path, |w| {
+    dme::internals::imageio::write_atomic(path, |w| {
         use std::io::Write;
         w.write_all(text.as_bytes())
             .map_err(|e| dme::DmeError::output(path, e.to_string()).with_source(e))

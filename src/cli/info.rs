@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use dme::imageio::{read_map, read_map_metadata, MapCheck, MapFormat};
+use dme::internals::imageio::{read_map, read_map_metadata, MapCheck, MapFormat};
 
 #[derive(clap::Args)]
 #[command(after_long_help = "Examples:\n  dme info map.exr\n  dme info maps/*.png")]
@@ -27,9 +27,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let meta = read_map_metadata(path)?;
         let is_confidence = meta
             .as_ref()
-            .is_some_and(|m| m.units == dme::imageio::Units::Confidence);
+            .is_some_and(|m| m.units == dme::internals::imageio::Units::Confidence);
         let radii = if is_confidence {
-            dme::imageio::read_confidence(path, MapCheck::default())?
+            dme::internals::imageio::read_confidence(path, MapCheck::default())?
         } else {
             read_map(path, MapCheck::default())?
         };
@@ -50,8 +50,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let (lo, hi) = stats.min_max();
                 let mean = stats.data.iter().map(|&v| v as f64).sum::<f64>() / stats.len() as f64;
                 let px = match unit {
-                    dme::imageio::Units::Sigma => "px (σ)",
-                    dme::imageio::Units::Confidence => "(1 = most trusted)",
+                    dme::internals::imageio::Units::Sigma => "px (σ)",
+                    dme::internals::imageio::Units::Confidence => "(1 = most trusted)",
                     _ => "px",
                 };
                 println!("  units         {unit}");

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use dme::apps::MagnifyConfig;
+use dme::internals::apps::MagnifyConfig;
 use dme::Timings;
 
 use super::deblur::MapSource;
@@ -43,7 +43,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     // The output name and the settings are checked before the photograph is even read, the
     // output format against the photograph before its map is estimated.
-    dme::imageio::PhotoFormat::from_path(&args.output)?;
+    dme::internals::imageio::PhotoFormat::from_path(&args.output)?;
     let cfg = MagnifyConfig {
         factor: args.factor,
         in_focus: args.in_focus,
@@ -56,15 +56,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut timings = Timings::default();
     let input = &args.source.input;
     let image = timings.time("load", || args.source.read.load(input))?;
-    dme::imageio::check_writable(&args.output, &image)?;
+    dme::internals::imageio::check_writable(&args.output, &image)?;
     let map = args.source.obtain_map(&image, &mut timings)?;
     let transfer = image.transfer_as(&args.source.read.input_transfer);
     let out = timings
         .time("magnify", || {
-            dme::apps::magnify_image(&image, &map, transfer.as_ref(), &cfg)
+            dme::internals::apps::magnify_image(&image, &map, transfer.as_ref(), &cfg)
         })
         .with_context(|| format!("{}", input.display()))?;
-    timings.time("write", || dme::imageio::write_image(&args.output, &out))?;
+    timings.time("write", || {
+        dme::internals::imageio::write_image(&args.output, &out)
+    })?;
     if args.timings {
         eprint!("{}:\n{}", input.display(), timings.report());
     }

@@ -56,7 +56,7 @@ pub fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    dme::imageio::remove_in_progress_on_interrupt();
+    dme::internals::imageio::remove_in_progress_on_interrupt();
     let result = match cli.command {
         Command::Estimate(a) => estimate::run(a),
         Command::Synth(a) => synth::run(a),
@@ -69,7 +69,7 @@ pub fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(_) if dme::imageio::atomic::interrupted() => {
+        Err(_) if dme::internals::imageio::atomic::interrupted() => {
             // The handler is removing the partial outputs and ends the process with 130 when
             // done; returning now would cut that short.
             std::thread::sleep(std::time::Duration::from_secs(30));
@@ -132,7 +132,7 @@ pub struct ReadArgs {
     /// srgb, linear, gamma=G, or encoded (the stored values as they are, Rec.601 luminance:
     /// the protocol of the paper's benchmark).
     #[arg(long, value_name = "T", default_value = "auto")]
-    pub input_transfer: dme::imageio::InputTransfer,
+    pub input_transfer: dme::internals::imageio::InputTransfer,
 }
 
 fn parse_max_pixels(s: &str) -> Result<f64, String> {
@@ -144,21 +144,21 @@ fn parse_max_pixels(s: &str) -> Result<f64, String> {
 }
 
 impl ReadArgs {
-    pub fn options(&self) -> dme::imageio::ReadOptions {
-        dme::imageio::ReadOptions {
+    pub fn options(&self) -> dme::internals::imageio::ReadOptions {
+        dme::internals::imageio::ReadOptions {
             max_pixels: (self.max_pixels * 1e6).round() as u64,
             allow_truncated: self.allow_truncated,
         }
     }
 
     /// The luminance the estimator reads from `image`, as --input-transfer says.
-    pub fn luminance(&self, image: &dme::imageio::ColorImage) -> dme::Plane {
+    pub fn luminance(&self, image: &dme::internals::imageio::ColorImage) -> dme::Plane {
         image.luminance_as(&self.input_transfer)
     }
 
     /// Load a photograph within these limits, warning when a truncated JPEG was decoded.
-    pub fn load(&self, path: &std::path::Path) -> dme::Result<dme::imageio::ColorImage> {
-        let image = dme::imageio::load_image_with(path, &self.options())?;
+    pub fn load(&self, path: &std::path::Path) -> dme::Result<dme::internals::imageio::ColorImage> {
+        let image = dme::internals::imageio::load_image_with(path, &self.options())?;
         if image.truncated {
             eprintln!(
                 "warning: {}: JPEG data ends early; its missing part is grey and its map \
@@ -185,14 +185,14 @@ pub struct LikelihoodArgs {
     /// Noise the ML methods assume: camera (a noise-level function of the intensity plus the
     /// file's rounding, estimated from each image) or global (one σ per image, the paper's).
     #[arg(long, value_name = "MODEL", default_value = "camera")]
-    noise_model: dme::likelihood::NoiseModel,
+    noise_model: dme::internals::likelihood::NoiseModel,
 }
 
 fn parse_window(s: &str) -> Result<usize, String> {
     let v: usize = s
         .parse()
         .map_err(|_| format!("'{s}' is not a whole number"))?;
-    let (lo, hi) = dme::likelihood::WINDOW_RANGE;
+    let (lo, hi) = dme::internals::likelihood::WINDOW_RANGE;
     if !(lo..=hi).contains(&v) || v.is_multiple_of(2) {
         return Err(format!("{v} is not an odd number in {lo}-{hi}"));
     }
@@ -201,7 +201,7 @@ fn parse_window(s: &str) -> Result<usize, String> {
 
 fn parse_r_step(s: &str) -> Result<f32, String> {
     let v: f32 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
-    let (lo, hi) = dme::likelihood::R_STEP_RANGE;
+    let (lo, hi) = dme::internals::likelihood::R_STEP_RANGE;
     if !(lo..=hi).contains(&v) {
         return Err(format!("{v} is outside {lo}-{hi} px"));
     }
@@ -231,10 +231,10 @@ pub struct PyramidArgs {
 
 fn parse_max_radius(s: &str) -> Result<f32, String> {
     let v: f32 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
-    if !(6.0..=dme::imageio::MAX_MAP_RADIUS).contains(&v) {
+    if !(6.0..=dme::internals::imageio::MAX_MAP_RADIUS).contains(&v) {
         return Err(format!(
             "{v} px is outside 6-{} px",
-            dme::imageio::MAX_MAP_RADIUS
+            dme::internals::imageio::MAX_MAP_RADIUS
         ));
     }
     Ok(v)
@@ -249,8 +249,8 @@ fn parse_work_size(s: &str) -> Result<f64, String> {
 }
 
 impl PyramidArgs {
-    pub fn options(&self) -> dme::pyramid::PyramidOptions {
-        dme::pyramid::PyramidOptions {
+    pub fn options(&self) -> dme::internals::pyramid::PyramidOptions {
+        dme::internals::pyramid::PyramidOptions {
             max_radius: self.max_radius,
             work_pixels: self.work_size.map(|mp| (mp * 1e6) as u64),
         }
@@ -260,7 +260,7 @@ impl PyramidArgs {
 impl LikelihoodArgs {
     pub fn options(&self) -> dme::EstimateOptions {
         dme::EstimateOptions {
-            likelihood: dme::likelihood::LikelihoodConfig {
+            likelihood: dme::internals::likelihood::LikelihoodConfig {
                 window: self.window,
                 r_step: self.r_step,
                 noise_sigma: self.noise_sigma,

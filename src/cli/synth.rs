@@ -3,9 +3,11 @@
 use std::path::PathBuf;
 
 use anyhow::bail;
-use dme::dataset::camera::CameraOptions;
-use dme::dataset::realistic::{write_realistic_set, RealisticOptions};
-use dme::dataset::synthetic::{test_count_for, write_synthetic_set, BlurSpace, SynthOptions};
+use dme::internals::dataset::camera::CameraOptions;
+use dme::internals::dataset::realistic::{write_realistic_set, RealisticOptions};
+use dme::internals::dataset::synthetic::{
+    test_count_for, write_synthetic_set, BlurSpace, SynthOptions,
+};
 
 #[derive(clap::Args)]
 #[command(
@@ -101,12 +103,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // The set is written under a temporary name and renamed into place when complete: an
     // interrupted or failed run (a full disk) leaves no half dataset. It never goes into a
     // folder that has files, nor inside the folder it takes its sources from.
-    let mut guard = dme::imageio::Protected::new();
+    let mut guard = dme::internals::imageio::Protected::new();
     for src in [&args.sources, &args.lightfield].into_iter().flatten() {
         guard.folder(src, "source folder");
     }
     guard.check_output(&args.out, "dataset")?;
-    let out = dme::imageio::AtomicDir::create(&args.out)?;
+    let out = dme::internals::imageio::AtomicDir::create(&args.out)?;
     run_into(&args, out.path())?;
     out.commit()?;
     Ok(())
@@ -125,7 +127,7 @@ fn run_into(args: &Args, dir: &std::path::Path) -> anyhow::Result<()> {
             "wrote {}/clean and {}/{}",
             args.out.display(),
             args.out.display(),
-            dme::dataset::realistic::noisy_name(args.blur_space)
+            dme::internals::dataset::realistic::noisy_name(args.blur_space)
         );
         return Ok(());
     }

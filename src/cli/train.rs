@@ -4,8 +4,8 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
-use dme::dataset::Dataset;
-use dme::rtf::{self, BasisKind, Preset, TrainSample};
+use dme::internals::dataset::Dataset;
+use dme::internals::rtf::{self, BasisKind, Preset, TrainSample};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
@@ -69,7 +69,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     // The model's name is checked before hours of training, and it may not be anything
     // training reads.
-    let mut guard = dme::imageio::Protected::new();
+    let mut guard = dme::internals::imageio::Protected::new();
     guard.folder(&args.dataset, "dataset");
     if let Some(m) = &args.on_top_of {
         guard.input(m, "base model (--on-top-of)");
@@ -77,7 +77,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(c) = &args.config {
         guard.input(c, "configuration (--config)");
     }
-    dme::imageio::check_output_path(&args.output)?;
+    dme::internals::imageio::check_output_path(&args.output)?;
     guard.check_output(&args.output, "model")?;
     let base = args
         .on_top_of

@@ -13,15 +13,25 @@
 //! * Where an image has no edge estimate at all (a constant image), the map is the constant
 //!   `no_edge_radius`.
 
+#[allow(missing_docs)]
 pub mod canny;
+#[allow(missing_docs)]
 pub mod filters;
+#[allow(missing_docs)]
 pub mod grid;
+#[allow(missing_docs)]
 pub mod multigrid;
+#[allow(missing_docs)]
 pub mod propagation;
+#[allow(missing_docs)]
 pub mod sparse;
+#[allow(missing_docs)]
 pub mod stencil;
+#[allow(missing_docs)]
 pub mod tvl1;
+#[allow(missing_docs)]
 pub mod variance_ratio;
+#[allow(missing_docs)]
 pub mod zhuo_sim;
 
 use serde::{Deserialize, Serialize};
@@ -58,7 +68,7 @@ pub struct EdgeConfig {
     pub variance_derivative_sigma: f64,
     /// Variance ratio: sd σ_w of the Gaussian window laid along the gradient direction.
     pub variance_window_sigma: f64,
-    /// Variance ratio: undo the finite window's bias exactly (see [`variance_ratio`]);
+    /// Variance ratio: undo the finite window's bias exactly (see `variance_ratio`);
     /// false gives the plain ratio (DESIGN.md §4).
     pub variance_window_correction: bool,
     /// Structure-guided: weight λ of the TV-L1 fidelity term (DESIGN.md §4: 0.4–1).
@@ -196,7 +206,7 @@ pub fn zhuo_sim(image: &Plane, cfg: &EdgeConfig) -> Plane {
     )
 }
 
-/// Variance-ratio estimator (a reconstruction of the paper's [20]): disk-radius map.
+/// Variance-ratio estimator (a reconstruction of the paper's \[20\]): disk-radius map.
 pub fn variance_ratio(image: &Plane, cfg: &EdgeConfig) -> Plane {
     let analysis = EdgeAnalysis::new(image, cfg);
     let sparse = analysis.variance_sparse(image, cfg);
@@ -207,7 +217,7 @@ pub fn variance_ratio(image: &Plane, cfg: &EdgeConfig) -> Plane {
     )
 }
 
-/// Structure-guided estimator (a stand-in for the paper's [32]): disk-radius map.
+/// Structure-guided estimator (a stand-in for the paper's \[32\]): disk-radius map.
 pub fn structure_guided(image: &Plane, cfg: &EdgeConfig) -> Plane {
     let analysis = EdgeAnalysis::new(image, cfg);
     let sparse = analysis.zhuo_sim_sparse(image, cfg);

@@ -13,7 +13,7 @@
 //! over-correction ever break it down, so CG stays exact up to its residual tolerance.
 //!
 //! Cost: every level is a padded block stencil ([`super::grid`]) whose row passes run with
-//! AVX2 where the CPU has it ([`crate::simd`]); the preconditioner runs in f32 (CG's own
+//! AVX2 where the CPU has it (`crate::simd`); the preconditioner runs in f32 (CG's own
 //! vectors, dot products and operator stay f64, so the reported residual is the true one,
 //! and CG uses the flexible β to absorb the preconditioner's rounding). Per CG iteration the
 //! finest level costs about three operator passes: the pre-sweep from zero with its residual

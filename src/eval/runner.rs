@@ -384,6 +384,7 @@ fn evaluate_image(
                 &mut Vec::new(),
             )
             .map_err(|e| method_error(&image_path, method, e))?;
+            let map = map.into_radii();
             let seconds = start.elapsed().as_secs_f64();
             let err = map_errors(&map, &truth).map_err(|e| method_error(&image_path, method, e))?;
             Ok(MethodRun {

@@ -21,12 +21,16 @@ pub const MAX_MAP_RADIUS: f32 = 256.0;
 /// Output formats for a defocus map, chosen by the file extension.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MapFormat {
+    /// `.exr`: one float channel `Y`.
     Exr,
+    /// `.png`: 16-bit grey, value × [`PNG_MAP_SCALE`].
     Png16,
+    /// `.npy`: float32, shape (height, width).
     Npy,
 }
 
 impl MapFormat {
+    /// The format named by the extension of `path`.
     pub fn from_path(path: &Path) -> Result<MapFormat> {
         match lowercase_extension(path).as_deref() {
             Some("exr") => Ok(MapFormat::Exr),
@@ -64,6 +68,7 @@ pub enum Units {
 }
 
 impl Units {
+    /// The value in these units of radius `r` (px).
     pub fn from_radius(self, r: f32) -> f32 {
         match self {
             Units::Radius | Units::Confidence => r,
@@ -79,6 +84,7 @@ impl Units {
         }
     }
 
+    /// The radius (px) of value `v` in these units.
     pub fn to_radius(self, v: f32) -> f32 {
         match self {
             Units::Radius | Units::Confidence => v,
@@ -134,11 +140,14 @@ pub struct MapMetadata {
     /// How the photograph's values were read (its tone curve).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub input_transfer: Option<String>,
+    /// The version of dme that wrote the map.
     pub dme_version: String,
     /// The photograph the map is of.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source: Option<String>,
+    /// Width of the map in pixels.
     pub width: usize,
+    /// Height of the map in pixels.
     pub height: usize,
     /// Anything else the estimator reports (noise level, pyramid levels, …).
     #[serde(default, skip_serializing_if = "serde_json::Map::is_empty")]
@@ -332,6 +341,7 @@ fn write_png_map(path: &Path, values: &Plane, meta: Option<&MapMetadata>) -> Res
 /// What a map read back must be: of `size` (width, height) when given.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct MapCheck {
+    /// The expected (width, height).
     pub size: Option<(usize, usize)>,
 }
 

@@ -4,7 +4,9 @@
 //! ([`atomic`]), bounded reads ([`limits`]) and the rule that no command writes over what it
 //! reads ([`guard`]).
 
+#[allow(missing_docs)]
 pub mod atomic;
+#[allow(missing_docs)]
 pub mod guard;
 mod jpeg;
 pub mod limits;

@@ -16,6 +16,7 @@ pub const MAX_SIDE: u32 = 100_000;
 /// A decoded photograph: one plane (grey) or three (R, G, B), values in [0, 1].
 #[derive(Clone, Debug)]
 pub struct ColorImage {
+    /// The planes: one (grey) or three (R, G, B), stored values in [0, 1].
     pub channels: Vec<Plane>,
     /// Bits per sample of the stored file (8 or 16), so outputs can match the input.
     pub bit_depth: u8,
@@ -58,12 +59,15 @@ impl Default for ColorImage {
 pub const REC709_WEIGHTS: [f32; 3] = [0.2126, 0.7152, 0.0722];
 
 impl ColorImage {
+    /// Width in pixels.
     pub fn width(&self) -> usize {
         self.channels[0].width
     }
+    /// Height in pixels.
     pub fn height(&self) -> usize {
         self.channels[0].height
     }
+    /// Whether the image has one plane.
     pub fn is_grey(&self) -> bool {
         self.channels.len() == 1
     }
@@ -384,8 +388,11 @@ pub fn load_luminance(path: &Path) -> Result<Plane> {
 /// File formats a photograph can be written in, chosen by the extension.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PhotoFormat {
+    /// PNG (8 or 16 bits).
     Png,
+    /// TIFF (8 or 16 bits).
     Tiff,
+    /// JPEG (8 bits, quality [`JPEG_QUALITY`]).
     Jpeg,
 }
 

@@ -26,6 +26,7 @@ pub enum Transfer {
     Curve {
         /// Where it came from, for the map's metadata ("icc", "cicp 1", …).
         source: String,
+        /// Linear light at evenly spaced encoded values over [0, 1].
         table: Arc<Vec<f32>>,
     },
 }
@@ -135,8 +136,11 @@ impl<'de> Deserialize<'de> for Transfer {
 /// the channels round independently).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Quantisation {
+    /// The tone curve the codes were encoded with.
     pub transfer: Transfer,
+    /// The step between codes, on [0, 1] (1/255 for 8 bits).
     pub step: f32,
+    /// Σ w² of the luminance weights (1 for grey).
     pub weight: f32,
 }
 
@@ -187,6 +191,7 @@ impl fmt::Display for InputTransfer {
     }
 }
 
+/// Linear light of an sRGB-encoded value in [0, 1].
 pub fn srgb_to_linear(v: f32) -> f32 {
     if v <= 0.04045 {
         v / 12.92
@@ -195,6 +200,7 @@ pub fn srgb_to_linear(v: f32) -> f32 {
     }
 }
 
+/// The sRGB encoding of linear light in [0, 1].
 pub fn linear_to_srgb(l: f32) -> f32 {
     if l <= 0.003_130_8 {
         l * 12.92

@@ -1,11 +1,17 @@
 //! Two-orientation localized-frequency likelihood (paper §3.1, DESIGN.md §2) and its K-maxima
 //! feature (paper §3.2, DESIGN.md §3).
 
+#[allow(missing_docs)]
 pub mod curve;
+#[allow(missing_docs)]
 pub mod gabor;
+#[allow(missing_docs)]
 pub mod nlf;
+#[allow(missing_docs)]
 pub mod noise;
+#[allow(missing_docs)]
 pub mod responses;
+#[allow(missing_docs)]
 pub mod spectra;
 #[cfg(test)]
 mod tests;
@@ -71,6 +77,7 @@ impl std::str::FromStr for NoiseModel {
     }
 }
 
+/// Every tunable of the likelihood and its K-maxima feature (docs/DESIGN.md §2, §3).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct LikelihoodConfig {
@@ -78,10 +85,15 @@ pub struct LikelihoodConfig {
     pub window: usize,
     /// Number K of maxima in the feature.
     pub k: usize,
+    /// Smallest radius of the grid, px.
     pub r_min: f32,
+    /// Largest radius of the grid, px.
     pub r_max: f32,
+    /// Step of the radius grid, px.
     pub r_step: f32,
+    /// One or two gradient orientations.
     pub orientations: Orientations,
+    /// Where the diagonal filters go with two orientations.
     pub diagonals: Diagonals,
     /// Noise σ_z on [0, 1] intensities, for every pixel; `None` = as `noise` says.
     pub noise_sigma: Option<f32>,
@@ -94,6 +106,7 @@ pub struct LikelihoodConfig {
     pub noise_level: Option<[f32; 2]>,
     /// Fixed-point iterations per radius at most, and the relative tolerance that stops them.
     pub max_iterations: usize,
+    /// Relative change of the iterate that stops the fixed-point iterations.
     pub tolerance: f32,
 }
 
@@ -122,7 +135,9 @@ impl Default for LikelihoodConfig {
 /// likelihood, and their log-likelihoods relative to the highest (≤ 0, a confidence).
 #[derive(Clone, Debug)]
 pub struct Feature {
+    /// The K radii, highest maximum first.
     pub radii: Vec<Plane>,
+    /// Log-likelihood of each maximum relative to the highest (≤ 0).
     pub rel_loglik: Vec<Plane>,
     /// The noise σ_z the likelihood used (1 with the camera model, whose variance is per
     /// pixel).
@@ -156,6 +171,7 @@ impl LikelihoodConfig {
             .collect()
     }
 
+    /// Refuse settings out of range, saying which.
     pub fn validate(&self) -> Result<()> {
         let (lo, hi) = WINDOW_RANGE;
         if !(lo..=hi).contains(&self.window) || self.window.is_multiple_of(2) {

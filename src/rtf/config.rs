@@ -10,7 +10,7 @@ use crate::likelihood::LikelihoodConfig;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum BasisKind {
-    /// b = [1]: the paper's L2oris + RTF_K.
+    /// b = \[1\]: the paper's L2oris + RTF_K.
     One,
     /// A continuous basis from the feature: unary [1, f1], pairwise [1, f1(p), f1(q)].
     Feature,
@@ -78,13 +78,17 @@ pub struct TrainConfig {
     pub candidates: usize,
     /// Thresholds tried per candidate test (quantiles of the node's data).
     pub thresholds: usize,
+    /// Fewest sampled pixels a node of a unary factor's tree splits.
     pub min_samples_unary: usize,
+    /// Fewest sampled pixels a node of a pairwise factor's tree splits.
     pub min_samples_pairwise: usize,
     /// Fraction of pixels whose factors feed the split statistics.
     pub split_sample_rate: f32,
     /// L-BFGS iterations before each growth, and in the last round of a stage.
     pub lbfgs_iterations: usize,
+    /// L-BFGS iterations after the last growth of a stage.
     pub lbfgs_final_iterations: usize,
+    /// Correction pairs L-BFGS keeps.
     pub lbfgs_memory: usize,
     /// Relative CG tolerance while training (1e-4 keeps the gradient error ≈ 0.2 %,
     /// docs/DESIGN.md §5).
@@ -93,6 +97,7 @@ pub struct TrainConfig {
     pub folds: usize,
     /// Fraction of training images held out for validation when the dataset has no `val`.
     pub validation_fraction: f32,
+    /// Seed of every random choice (split candidates, sub-samples, folds).
     pub seed: u64,
 }
 
@@ -123,22 +128,29 @@ impl Default for TrainConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RtfConfig {
+    /// The likelihood feature the model reads.
     pub likelihood: LikelihoodConfig,
+    /// The edge-based estimators of its basis.
     pub edge: EdgeConfig,
     /// Pairwise connectivity window: 1 (unary only), 3, 5 or 7.
     pub connectivity: usize,
+    /// The linear basis of the factors.
     pub basis: BasisKind,
     /// Add the previous stage's prediction to the basis maps of stages ≥ 2.
     pub basis_prev_stage: bool,
+    /// What the split tests may read.
     pub channels: ChannelConfig,
     /// Stack depth D_S.
     pub stages: usize,
     /// Eigenvalue bounds of every Q.
     pub lambda_min: f32,
+    /// Upper eigenvalue bound of every Q.
     pub lambda_max: f32,
     /// Relative CG tolerance and iteration cap at inference.
     pub cg_tolerance: f32,
+    /// CG iteration cap at inference.
     pub cg_max_iterations: usize,
+    /// How the model is (or was) trained.
     pub train: TrainConfig,
 }
 
@@ -154,7 +166,7 @@ impl Default for RtfConfig {
 pub enum Preset {
     /// What ships: richer split channels, a continuous basis, depth from validation.
     Default,
-    /// The paper's settings: K = 5 radii only, b = [1], D_S = 3, D_T = 10.
+    /// The paper's settings: K = 5 radii only, b = \[1\], D_S = 3, D_T = 10.
     Paper,
     /// For tests: shallow, few candidates, tight CG.
     Tiny,
@@ -173,6 +185,7 @@ impl std::str::FromStr for Preset {
 }
 
 impl Preset {
+    /// The configuration this preset names.
     pub fn config(self) -> RtfConfig {
         let base = RtfConfig {
             likelihood: LikelihoodConfig::default(),

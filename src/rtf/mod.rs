@@ -7,14 +7,23 @@
 //! [`train`] ([`objective`], [`lbfgs`], [`split`]); the file format in [`file`].
 
 pub mod config;
+#[allow(missing_docs)]
 pub mod data;
+#[allow(missing_docs)]
 pub mod factors;
+#[allow(missing_docs)]
 pub mod file;
+#[allow(missing_docs)]
 pub mod lbfgs;
+#[allow(missing_docs)]
 pub mod objective;
+#[allow(missing_docs)]
 pub mod solve;
+#[allow(missing_docs)]
 pub mod split;
+#[allow(missing_docs)]
 pub mod train;
+#[allow(missing_docs)]
 pub mod tree;
 
 use std::path::Path;
@@ -35,6 +44,7 @@ pub const RADIUS_RANGE: (f32, f32) = (0.5, 6.0);
 /// One stage of the stack: a tree (with its leaf parameters) per factor type.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Stage {
+    /// One tree per factor type, in the order of the factor layout.
     pub trees: Vec<Tree>,
 }
 
@@ -96,7 +106,9 @@ pub const MAX_MODEL_BYTES: u64 = 1 << 30;
 /// A trained, stacked RTF with the configuration of every stage it needs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Model {
+    /// The configuration it was trained with, the likelihood's and edges' included.
     pub config: RtfConfig,
+    /// The stages, applied in turn.
     pub stages: Vec<Stage>,
 }
 

@@ -1,6 +1,6 @@
 //! Synthetic dataset generator (DESIGN.md §6, paper §4.1): sharp grey crops (photographs screened
 //! for sharpness, or procedural dead leaves), a ground-truth defocus map of one of three kinds,
-//! a per-pixel gather disk blur ([`crate::blur`]), optional white noise; written as a [`Dataset`] folder.
+//! a per-pixel gather disk blur (`crate::blur`), optional white noise; written as a [`Dataset`] folder.
 //! Optionally a fourth kind, [`layered`]: two crops at two depths rendered with occlusion.
 //!
 //! Layout written: `manifest.json`, `images/<id>.png` (blurred input, 16-bit grey PNG),
