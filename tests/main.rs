@@ -12,6 +12,7 @@ mod golden;
 mod hostile;
 mod magnify;
 mod mutation;
+mod properties;
 mod pyramid;
 mod realistic;
 mod realistic_cli;
