@@ -1,20 +1,29 @@
-//! Regression Tree Field (SPEC §5; Jancsary et al. 2012; paper eq. 5–6): a Gaussian CRF whose
-//! factor parameters come from regression trees over the likelihood feature, stacked in
-//! stages, trained loss-specifically for MSE.
+//! Regression Tree Field (docs/DESIGN.md §5; Jancsary et al. 2012; paper eq. 5–6): a Gaussian
+//! CRF whose factor parameters come from regression trees over the likelihood feature, stacked
+//! in stages, trained loss-specifically for MSE.
 //!
 //! Data flow: [`data`] (feature, statistics, basis → per-stage inputs) → [`tree`] (leaf of every
 //! factor) → [`factors`] (A and l as a stencil) → [`solve`] (PCG) → map. Training lives in
 //! [`train`] ([`objective`], [`lbfgs`], [`split`]); the file format in [`file`].
 
 pub mod config;
+#[allow(missing_docs)]
 pub mod data;
+#[allow(missing_docs)]
 pub mod factors;
+#[allow(missing_docs)]
 pub mod file;
+#[allow(missing_docs)]
 pub mod lbfgs;
+#[allow(missing_docs)]
 pub mod objective;
+#[allow(missing_docs)]
 pub mod solve;
+#[allow(missing_docs)]
 pub mod split;
+#[allow(missing_docs)]
 pub mod train;
+#[allow(missing_docs)]
 pub mod tree;
 
 use std::path::Path;
@@ -29,12 +38,13 @@ use crate::error::{DmeError, Result};
 use crate::plane::Plane;
 use crate::timings::Timings;
 
-/// Range every prediction is clamped to (SPEC: radii in [0.5, 6]).
+/// Range every prediction is clamped to (docs/DESIGN.md §5: radii in [0.5, 6]).
 pub const RADIUS_RANGE: (f32, f32) = (0.5, 6.0);
 
 /// One stage of the stack: a tree (with its leaf parameters) per factor type.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Stage {
+    /// One tree per factor type, in the order of the factor layout.
     pub trees: Vec<Tree>,
 }
 
@@ -96,7 +106,9 @@ pub const MAX_MODEL_BYTES: u64 = 1 << 30;
 /// A trained, stacked RTF with the configuration of every stage it needs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Model {
+    /// The configuration it was trained with, the likelihood's and edges' included.
     pub config: RtfConfig,
+    /// The stages, applied in turn.
     pub stages: Vec<Stage>,
 }
 
@@ -116,7 +128,13 @@ impl Model {
             }
         })
         .map_err(|e| match e {
-            DmeError::Input { message, .. } => DmeError::model(path, message),
+            DmeError::Input {
+                message, source, ..
+            } => DmeError::Model {
+                path: path.into(),
+                message,
+                source,
+            },
             other => other,
         })?;
         file::decode(&bytes).map_err(|m| DmeError::model(path, m))
@@ -134,7 +152,7 @@ impl Model {
         crate::imageio::write_atomic(path, |w| {
             use std::io::Write;
             w.write_all(&bytes)
-                .map_err(|e| DmeError::output(path, e.to_string()))
+                .map_err(|e| DmeError::output(path, e.to_string()).with_source(e))
         })
     }
 
