@@ -353,7 +353,7 @@ fn a_map_in_sigma_or_diameter_reads_back_as_the_same_radii_in_every_format() {
     let radius = dir.path().join("radius.exr");
     let o = estimate(&input, &radius, &["--method", "ml"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let truth = dme::imageio::read_map(&radius, Default::default()).unwrap();
+    let truth = dme::internals::imageio::read_map(&radius, Default::default()).unwrap();
     for units in ["sigma", "diameter"] {
         for ext in ["exr", "png", "npy"] {
             let out = dir.path().join(format!("{units}.{ext}"));
@@ -363,7 +363,7 @@ fn a_map_in_sigma_or_diameter_reads_back_as_the_same_radii_in_every_format() {
             assert!(info.contains(units), "{units}.{ext}: {info}");
             // Read back, the file's units are converted to radii: within float rounding of the
             // radius map for EXR and NPY, within the PNG's 1/1000 quantum for PNG.
-            let back = dme::imageio::read_map(&out, Default::default()).unwrap();
+            let back = dme::internals::imageio::read_map(&out, Default::default()).unwrap();
             let tol = if ext == "png" { 2.5e-3 } else { 1e-5 };
             let worst = back
                 .data

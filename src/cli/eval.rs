@@ -153,7 +153,7 @@ fn parse_cues(s: &str) -> Result<CueList, String> {
 
 /// A comma-separated detection rule list as one argument.
 #[derive(Clone, Debug)]
-struct RuleList(Vec<dme::apps::detect::Rule>);
+struct RuleList(Vec<dme::internals::apps::detect::Rule>);
 
 fn parse_rules(s: &str) -> Result<RuleList, String> {
     let rules = s
