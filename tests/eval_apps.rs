@@ -29,9 +29,15 @@ fn deblur_and_detect_tables_and_plot() {
     let out = stdout(&deblur_eval(&[]));
     assert!(out.contains("gain") && out.contains("true map"), "{out}");
     // Deblurring with the true map must raise the mean PSNR over the blurry input.
-    let gain_line = out.lines().find(|l| l.starts_with("gain")).unwrap();
-    let true_gain: f64 = gain_line
-        .split_whitespace()
+    let cells = |l: &str| -> Vec<String> {
+        l.trim()
+            .trim_matches('|')
+            .split('|')
+            .map(|c| c.trim().to_string())
+            .collect()
+    };
+    let gain_line = out.lines().find(|l| cells(l)[0] == "gain").unwrap();
+    let true_gain: f64 = cells(gain_line)
         .last()
         .unwrap()
         .split('/')

@@ -4,7 +4,6 @@
 //! The maps come from the caller (`maps(entry, method)`), so `dme eval` can reuse maps it
 //! already estimated and tests can pass known ones.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
@@ -563,31 +562,13 @@ impl DetectReport {
     }
 }
 
-/// Left-aligned first column, right-aligned others, two spaces between columns.
+/// The rows as a Markdown table, the first row its header: every `dme eval` table is built
+/// by the same function.
 fn layout(lines: &[Vec<String>]) -> String {
-    let cols = lines.iter().map(Vec::len).max().unwrap_or(0);
-    let widths: Vec<usize> = (0..cols)
-        .map(|c| {
-            lines
-                .iter()
-                .filter_map(|l| l.get(c))
-                .map(|s| s.chars().count())
-                .max()
-                .unwrap_or(0)
-        })
-        .collect();
-    let mut out = String::new();
-    for l in lines {
-        for (c, cell) in l.iter().enumerate() {
-            if c == 0 {
-                let _ = write!(out, "{cell:<w$}", w = widths[0]);
-            } else {
-                let _ = write!(out, "  {cell:>w$}", w = widths[c]);
-            }
-        }
-        out.push('\n');
+    match lines.split_first() {
+        Some((header, rows)) => super::table::markdown(header, rows),
+        None => String::new(),
     }
-    out
 }
 
 #[cfg(test)]

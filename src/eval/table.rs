@@ -142,7 +142,7 @@ fn method_columns(
 }
 
 /// A Markdown table with padded columns (readable as plain text too).
-fn markdown(header: &[String], rows: &[Vec<String>]) -> String {
+pub(crate) fn markdown(header: &[String], rows: &[Vec<String>]) -> String {
     let cols = header.len();
     let mut width: Vec<usize> = header.iter().map(|h| h.chars().count()).collect();
     for row in rows {
