@@ -37,8 +37,10 @@ pub const HANDOFF: (f32, f32) = (5.0, 5.75);
 pub const SKIP_ABOVE: f32 = 9.0;
 /// The top of every level's range, in its own pixels.
 pub const LEVEL_MAX_RADIUS: f32 = 6.0;
-/// Smallest side of a level: below it the likelihood's window would see mostly padding.
-pub const MIN_LEVEL_SIDE: usize = 64;
+/// Smallest side of a level: about three of the likelihood's 41-px windows. On a smaller level
+/// the windows see mostly replicated borders and read large radii where there are none
+/// (docs/RESULTS.md §5.2: a 90-px level of 360² light-field crops raised their MAE by a third).
+pub const MIN_LEVEL_SIDE: usize = 128;
 
 /// How far the pyramid reaches and how much of the photograph it analyses.
 #[derive(Clone, Debug, PartialEq)]
@@ -448,8 +450,9 @@ mod tests {
     fn levels_reach_the_largest_radius_while_the_image_allows() {
         let o = PyramidOptions::default();
         assert_eq!(o.coarse_levels(4000, 3000), 3);
-        assert_eq!(o.coarse_levels(360, 360), 2);
-        assert_eq!(o.coarse_levels(100, 100), 0);
+        assert_eq!(o.coarse_levels(360, 360), 1);
+        assert_eq!(o.coarse_levels(1024, 1024), 3);
+        assert_eq!(o.coarse_levels(250, 250), 0);
         let o = PyramidOptions {
             max_radius: 6.0,
             ..o
@@ -473,8 +476,8 @@ mod tests {
     fn fusion_takes_the_coarse_level_for_large_radii_and_the_fine_for_small() {
         // A fake estimator: it reads the true radius (level-k px) but saturates at the top of
         // its range, as the real ones do.
-        let truth_full = |x: usize| if x < 128 { 1.0f32 } else { 20.0 };
-        let image = Plane::new(256, 256);
+        let truth_full = |x: usize| if x < 256 { 1.0f32 } else { 20.0 };
+        let image = Plane::new(512, 512);
         let options = PyramidOptions::default();
         let map = estimate_pyramid_simple(&image, &options, |level, k, _| {
             let s = (1usize << k) as f32;
@@ -483,12 +486,12 @@ mod tests {
             }))
         })
         .unwrap();
-        assert_eq!((map.width, map.height), (256, 256));
+        assert_eq!((map.width, map.height), (512, 512));
         assert!((map.get(20, 20) - 1.0).abs() < 1e-4, "{}", map.get(20, 20));
         assert!(
-            (map.get(230, 20) - 20.0).abs() < 0.5,
+            (map.get(470, 20) - 20.0).abs() < 0.5,
             "{}",
-            map.get(230, 20)
+            map.get(470, 20)
         );
     }
 

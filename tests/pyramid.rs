@@ -43,19 +43,20 @@ fn median(p: &Plane) -> f32 {
 
 #[test]
 fn a_20_px_blur_is_read_from_a_coarse_level_and_sharp_detail_from_the_fine_one() {
-    let sharp = scene(512, 3);
+    // 1024² so that the pyramid has a level (128², up to 48 px) that reads 20 px inside its range.
+    let big = scene(1024, 3);
     let blurred =
-        dme::internals::blur::gather_blur_up_to(&sharp, &Plane::filled(512, 512, 20.0), 20.0)
+        dme::internals::blur::gather_blur_up_to(&big, &Plane::filled(1024, 1024, 20.0), 20.0)
             .unwrap();
     let (map, levels) = ml_map(&blurred);
-    assert_eq!((map.width, map.height), (512, 512));
+    assert_eq!((map.width, map.height), (1024, 1024));
     let m = median(&map);
     assert!((m - 20.0).abs() < 4.0, "median {m} for a 20 px blur");
     // The finest level was hardly asked for.
     let fine = levels.iter().find(|l| l.level == 0).unwrap();
     assert!(fine.needed < 0.2, "{levels:?}");
-    // The sharp scene reads in focus, from the finest level.
-    let (map, levels) = ml_map(&sharp);
+    // A sharp scene reads in focus, from the finest level.
+    let (map, levels) = ml_map(&scene(512, 3));
     let m = median(&map);
     assert!(m < 1.5, "median {m} for a sharp scene");
     let fine = levels.iter().find(|l| l.level == 0).unwrap();
