@@ -51,6 +51,8 @@ mod batch;
 #[allow(missing_docs)]
 mod blur;
 #[allow(missing_docs)]
+mod cg;
+#[allow(missing_docs)]
 mod dataset;
 #[allow(missing_docs)]
 mod eval;

@@ -368,6 +368,37 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     sums.iter().sum::<f64>() + tail
 }
 
+/// The matting system with its multigrid cycle, as the shared CG loop sees it (padded vectors).
+struct Cycled<'a> {
+    h: &'a Hierarchy,
+    ws: Workspace,
+    scale: f32,
+}
+
+impl crate::cg::System<f64> for Cycled<'_> {
+    fn apply(&mut self, x: &[f64], out: &mut [f64]) {
+        self.h.apply(x, out);
+    }
+    fn precondition(&mut self, r: &[f64], z: &mut [f64]) {
+        self.h.precondition(r, z, &mut self.ws, self.scale);
+    }
+    fn dot(&self, a: &[f64], b: &[f64]) -> f64 {
+        dot(a, b)
+    }
+    fn flexible(&self) -> bool {
+        true
+    }
+    fn fall_back(&mut self) -> bool {
+        // The over-correcting cycle is not definite on every operator (measured on none of our
+        // images, but possible): restart with the plain cycle, which is.
+        if self.scale == 1.0 {
+            return false;
+        }
+        self.scale = 1.0;
+        true
+    }
+}
+
 /// Solve A x = b (unpadded pixel vectors) by multigrid-preconditioned CG from the start `x`,
 /// until ‖b − A x‖ ≤ `tolerance`·‖b‖ or `max_iterations`. The β of flexible CG
 /// (Polak–Ribière) keeps it robust to the single-precision preconditioner's rounding.
@@ -378,73 +409,23 @@ pub fn pcg(
     tolerance: f64,
     max_iterations: usize,
 ) -> SolveStats {
-    let bnorm = dot(b, b).sqrt();
-    let mut stats = SolveStats {
-        iterations: 0,
-        relative_residual: 0.0,
-        converged: true,
-        levels: h.depth(),
-        restarted: false,
-    };
-    if bnorm == 0.0 {
-        x.iter_mut().for_each(|v| *v = 0.0);
-        return stats;
-    }
     let fine = &h.fine;
     let bp = fine.pad::<f64>(b);
     let mut xp = fine.pad::<f64>(x);
-    let len = xp.len();
-    let mut r = vec![0.0; len];
-    h.apply(&xp, &mut r);
-    r.iter_mut().zip(&bp).for_each(|(ri, bi)| *ri = bi - *ri);
-    let mut z = vec![0.0; len];
-    let mut q = vec![0.0; len];
-    let mut ws = h.workspace();
-    let mut scale = h.correction_scale;
-    h.precondition(&r, &mut z, &mut ws, scale);
-    let mut p = z.clone();
-    let mut r_prev = r.clone();
-    let mut rz = dot(&r, &z);
-    let mut rnorm = dot(&r, &r).sqrt();
-    while rnorm > tolerance * bnorm && stats.iterations < max_iterations {
-        h.apply(&p, &mut q);
-        let pq = dot(&p, &q);
-        if pq <= 0.0 || !pq.is_finite() || rz <= 0.0 || !rz.is_finite() {
-            // The over-correcting cycle is not definite on every operator (measured on none
-            // of our images, but possible): restart from here with the plain cycle, which is.
-            if scale != 1.0 {
-                scale = 1.0;
-                stats.restarted = true;
-                h.precondition(&r, &mut z, &mut ws, scale);
-                p.copy_from_slice(&z);
-                rz = dot(&r, &z);
-                continue;
-            }
-            break;
-        }
-        let alpha = rz / pq;
-        r_prev.copy_from_slice(&r);
-        for i in 0..len {
-            xp[i] += alpha * p[i];
-            r[i] -= alpha * q[i];
-        }
-        rnorm = dot(&r, &r).sqrt();
-        stats.iterations += 1;
-        if rnorm <= tolerance * bnorm {
-            break;
-        }
-        h.precondition(&r, &mut z, &mut ws, scale);
-        let rz_new = dot(&r, &z);
-        let beta = ((rz_new - dot(&z, &r_prev)) / rz).max(0.0);
-        rz = rz_new;
-        for i in 0..len {
-            p[i] = z[i] + beta * p[i];
-        }
-    }
+    let mut sys = Cycled {
+        h,
+        ws: h.workspace(),
+        scale: h.correction_scale,
+    };
+    let solved = crate::cg::solve(&mut sys, &bp, &mut xp, tolerance, max_iterations);
     fine.unpad(&xp, x);
-    stats.relative_residual = rnorm / bnorm;
-    stats.converged = rnorm <= tolerance * bnorm;
-    stats
+    SolveStats {
+        iterations: solved.iterations,
+        relative_residual: solved.relative_residual,
+        converged: solved.converged,
+        levels: h.depth(),
+        restarted: solved.restarted,
+    }
 }
 
 #[cfg(test)]

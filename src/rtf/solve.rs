@@ -1,4 +1,5 @@
-//! Jacobi-preconditioned conjugate gradient on the assembled stencil (docs/DESIGN.md §5).
+//! Jacobi-preconditioned conjugate gradient on the assembled stencil (docs/DESIGN.md §5), by
+//! the shared loop of [`crate::cg`].
 
 use super::factors::System;
 
@@ -26,65 +27,36 @@ fn dot(a: &[f32], b: &[f32]) -> f64 {
     t
 }
 
+/// The assembled stencil with its Jacobi preconditioner, as the shared CG loop sees it.
+struct Jacobi<'a> {
+    sys: &'a System,
+    inv_diag: Vec<f32>,
+}
+
+impl crate::cg::System<f32> for Jacobi<'_> {
+    fn apply(&mut self, x: &[f32], out: &mut [f32]) {
+        self.sys.apply(x, out);
+    }
+    fn precondition(&mut self, r: &[f32], z: &mut [f32]) {
+        for ((zi, &ri), &m) in z.iter_mut().zip(r).zip(&self.inv_diag) {
+            *zi = ri * m;
+        }
+    }
+    fn dot(&self, a: &[f32], b: &[f32]) -> f64 {
+        dot(a, b)
+    }
+}
+
 /// Solve A x = b from the warm start in `x`, to ‖r‖ ≤ tol ‖b‖ or `max_iterations`.
 pub fn pcg(sys: &System, b: &[f32], x: &mut [f32], tol: f32, max_iterations: usize) -> SolveStats {
-    let n = b.len();
-    let bnorm = dot(b, b).sqrt();
-    if bnorm == 0.0 {
-        x.iter_mut().for_each(|v| *v = 0.0);
-        return SolveStats {
-            iterations: 0,
-            relative_residual: 0.0,
-        };
-    }
-    let inv_diag: Vec<f32> = sys.diag.iter().map(|&d| 1.0 / d).collect();
-    let mut r = vec![0.0f32; n];
-    sys.apply(x, &mut r);
-    for i in 0..n {
-        r[i] = b[i] - r[i];
-    }
-    let target = tol as f64 * bnorm;
-    let mut rnorm = dot(&r, &r).sqrt();
-    if rnorm <= target {
-        return SolveStats {
-            iterations: 0,
-            relative_residual: rnorm / bnorm,
-        };
-    }
-    let mut z: Vec<f32> = r.iter().zip(&inv_diag).map(|(a, b)| a * b).collect();
-    let mut p = z.clone();
-    let mut ap = vec![0.0f32; n];
-    let mut rz = dot(&r, &z);
-    let mut it = 0;
-    while it < max_iterations {
-        it += 1;
-        sys.apply(&p, &mut ap);
-        let pap = dot(&p, &ap);
-        if pap <= 0.0 {
-            break;
-        }
-        let alpha = (rz / pap) as f32;
-        for i in 0..n {
-            x[i] += alpha * p[i];
-            r[i] -= alpha * ap[i];
-        }
-        rnorm = dot(&r, &r).sqrt();
-        if rnorm <= target {
-            break;
-        }
-        for i in 0..n {
-            z[i] = r[i] * inv_diag[i];
-        }
-        let rz_new = dot(&r, &z);
-        let beta = (rz_new / rz) as f32;
-        rz = rz_new;
-        for i in 0..n {
-            p[i] = z[i] + beta * p[i];
-        }
-    }
+    let mut jacobi = Jacobi {
+        sys,
+        inv_diag: sys.diag.iter().map(|&d| 1.0 / d).collect(),
+    };
+    let solved = crate::cg::solve(&mut jacobi, b, x, tol as f64, max_iterations);
     SolveStats {
-        iterations: it,
-        relative_residual: rnorm / bnorm,
+        iterations: solved.iterations,
+        relative_residual: solved.relative_residual,
     }
 }
 

@@ -380,52 +380,23 @@ impl<'a, const C: usize> Solver<'a, C> {
 
     /// Jacobi-preconditioned CG on the current normal equations from `x`; returns iterations.
     fn pcg(&mut self, rhs: &[[f32; C]], x: &mut [[f32; C]]) -> usize {
-        let n = x.len();
-        let mut q = vec![[0.0f32; C]; n];
-        self.apply(x, &mut q);
-        let mut r: Vec<[f32; C]> = rhs.iter().zip(&q).map(|(b, a)| sub(b, a)).collect();
-        let mut z: Vec<[f32; C]> = r
-            .iter()
-            .zip(&self.inv_diag)
-            .map(|(r, m)| mul(r, m))
-            .collect();
-        let mut p = z.clone();
-        let mut rz = dot(&r, &z);
-        let stop = (self.cfg.cg_tolerance as f64).powi(2) * dot(rhs, rhs);
-        for it in 0..self.cfg.cg_max_iterations {
-            if dot(&r, &r) <= stop {
-                return it;
-            }
-            self.apply(&p, &mut q);
-            let pq = dot(&p, &q);
-            if pq <= 0.0 || !pq.is_finite() {
-                return it;
-            }
-            let a = (rz / pq) as f32;
-            for i in 0..n {
-                for c in 0..C {
-                    x[i][c] += a * p[i][c];
-                    r[i][c] -= a * q[i][c];
-                }
-            }
-            for i in 0..n {
-                z[i] = mul(&r[i], &self.inv_diag[i]);
-            }
-            let rz_new = dot(&r, &z);
-            let beta = (rz_new / rz) as f32;
-            rz = rz_new;
-            for i in 0..n {
-                for c in 0..C {
-                    p[i][c] = z[i][c] + beta * p[i][c];
-                }
-            }
-        }
-        self.cfg.cg_max_iterations
+        let (tolerance, max) = (self.cfg.cg_tolerance as f64, self.cfg.cg_max_iterations);
+        crate::cg::solve(self, rhs, x, tolerance, max).iterations
     }
 }
 
-fn sub<const C: usize>(a: &[f32; C], b: &[f32; C]) -> [f32; C] {
-    std::array::from_fn(|c| a[c] - b[c])
+impl<const C: usize> crate::cg::System<[f32; C]> for Solver<'_, C> {
+    fn apply(&mut self, x: &[[f32; C]], out: &mut [[f32; C]]) {
+        Solver::apply(self, x, out);
+    }
+    fn precondition(&mut self, r: &[[f32; C]], z: &mut [[f32; C]]) {
+        for ((zi, ri), m) in z.iter_mut().zip(r).zip(&self.inv_diag) {
+            *zi = mul(ri, m);
+        }
+    }
+    fn dot(&self, a: &[[f32; C]], b: &[[f32; C]]) -> f64 {
+        dot(a, b)
+    }
 }
 
 fn mul<const C: usize>(a: &[f32; C], b: &[f32; C]) -> [f32; C] {
