@@ -180,6 +180,15 @@ fn best_split_of_leaf(
             total[j] += ls.grads[k * pd + j] as f64;
         }
     }
+    // Each sample's image and coordinates, once: every candidate reads them.
+    let coords: Vec<(u32, u32, u32)> = ls
+        .at
+        .iter()
+        .map(|&(img, p)| {
+            let w = images[img as usize].width as u32;
+            (img, p % w, p / w)
+        })
+        .collect();
     let mut best: Option<(f64, SplitTest)> = None;
     let offset = |rng: &mut ChaCha8Rng| -> (i8, i8) {
         if rng.random_bool(0.5) {
@@ -206,10 +215,12 @@ fn best_split_of_leaf(
             o2,
             threshold: 0.0,
         };
-        for (v, &(img, p)) in values.iter_mut().zip(&ls.at) {
-            let im = &images[img as usize];
-            let (x, y) = (p as usize % im.width, p as usize / im.width);
-            *v = test.value(&im.inputs.channels, x, y);
+        for (v, &(img, x, y)) in values.iter_mut().zip(&coords) {
+            *v = test.value(
+                &images[img as usize].inputs.channels,
+                x as usize,
+                y as usize,
+            );
         }
         // Thresholds: quantiles of (a strided subset of) the node's values.
         let stride = (n / 1024).max(1);
