@@ -81,21 +81,13 @@ pub fn render_pr_plot(curves: &[(&str, &[PrPoint])]) -> [Plane; 3] {
 
     // Legend in the lower left of the plot area, where PR curves rarely go.
     let row_h = 7 * TEXT_SCALE;
-    let legend_w = 40
-        + curves
-            .iter()
-            .map(|(n, _)| text_width(&n.to_uppercase()))
-            .max()
-            .unwrap_or(0);
-    let legend_h = 8 + row_h * curves.len();
-    let (lx, ly) = (l + 12, b - 12 - legend_h);
-    canvas.fill_rect(lx, ly, legend_w, legend_h, [1.0; 3]);
-    canvas.rect_outline(lx, ly, legend_w, legend_h, black);
-    for (i, (name, _)) in curves.iter().enumerate() {
-        let y = ly + 5 + i * row_h;
-        canvas.fill_rect(lx + 6, y + 3, 22, 4, curve_colour(i));
-        canvas.text(&name.to_uppercase(), lx + 34, y, black);
-    }
+    let rows: Vec<LegendRow> = curves
+        .iter()
+        .enumerate()
+        .map(|(i, (name, _))| LegendRow::curve(name, i))
+        .collect();
+    let legend_h = 8 + row_h * rows.len();
+    canvas.legend(l + 12, b - 12 - legend_h, &rows);
     canvas.planes
 }
 
@@ -186,25 +178,17 @@ pub fn render_sparsification_plot(curves: &[(&str, &[f64], &[f64])]) -> [Plane; 
     canvas.line((l as f64, t as f64), (l as f64, b as f64), 2.0, black);
     canvas.line((l as f64, b as f64), (r as f64, b as f64), 2.0, black);
     // Legend in the upper left, above the curves' low start.
-    let row_h = 7 * TEXT_SCALE;
-    let legend_w = 40
-        + curves
-            .iter()
-            .map(|(n, _, _)| text_width(&n.to_uppercase()))
-            .max()
-            .unwrap_or(0);
-    let legend_h = 8 + row_h * (curves.len() + 1);
-    let (lx, ly) = (l + 12, t + 12);
-    canvas.fill_rect(lx, ly, legend_w, legend_h, [1.0; 3]);
-    canvas.rect_outline(lx, ly, legend_w, legend_h, black);
-    for (i, (name, _, _)) in curves.iter().enumerate() {
-        let y = ly + 5 + i * row_h;
-        canvas.fill_rect(lx + 6, y + 3, 22, 4, curve_colour(i));
-        canvas.text(&name.to_uppercase(), lx + 34, y, black);
-    }
-    let y = ly + 5 + curves.len() * row_h;
-    canvas.fill_rect(lx + 6, y + 4, 22, 1, black);
-    canvas.text("ORACLE (THIN)", lx + 34, y, black);
+    let mut rows: Vec<LegendRow> = curves
+        .iter()
+        .enumerate()
+        .map(|(i, (name, _, _))| LegendRow::curve(name, i))
+        .collect();
+    rows.push(LegendRow {
+        label: "ORACLE (THIN)".into(),
+        colour: black,
+        thin: true,
+    });
+    canvas.legend(l + 12, t + 12, &rows);
     canvas.planes
 }
 
@@ -227,11 +211,48 @@ pub fn write_sparsification_plot(path: &Path, report: &crate::eval::EvalReport) 
     crate::imageio::write_color_png(path, &render_sparsification_plot(&curves), 8)
 }
 
+/// One line of a plot's legend: a swatch of the curve's colour and its label.
+struct LegendRow {
+    label: String,
+    colour: [f32; 3],
+    /// A 1-px swatch (a thin curve) instead of a 4-px one.
+    thin: bool,
+}
+
+impl LegendRow {
+    fn curve(name: &str, i: usize) -> LegendRow {
+        LegendRow {
+            label: name.to_uppercase(),
+            colour: curve_colour(i),
+            thin: false,
+        }
+    }
+}
+
 struct Canvas {
     planes: [Plane; 3],
 }
 
 impl Canvas {
+    /// A framed legend with its top-left corner at (x, y), a row per entry.
+    fn legend(&mut self, x: usize, y: usize, rows: &[LegendRow]) {
+        let black = [0.0; 3];
+        let row_h = 7 * TEXT_SCALE;
+        let w = 40 + rows.iter().map(|r| text_width(&r.label)).max().unwrap_or(0);
+        let h = 8 + row_h * rows.len();
+        self.fill_rect(x, y, w, h, [1.0; 3]);
+        self.rect_outline(x, y, w, h, black);
+        for (i, row) in rows.iter().enumerate() {
+            let ry = y + 5 + i * row_h;
+            if row.thin {
+                self.fill_rect(x + 6, ry + 4, 22, 1, row.colour);
+            } else {
+                self.fill_rect(x + 6, ry + 3, 22, 4, row.colour);
+            }
+            self.text(&row.label, x + 34, ry, black);
+        }
+    }
+
     fn new(w: usize, h: usize) -> Canvas {
         Canvas {
             planes: std::array::from_fn(|_| Plane::filled(w, h, 1.0)),

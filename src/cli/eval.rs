@@ -140,15 +140,7 @@ fn parse_cues(s: &str) -> Result<CueList, String> {
     if s.trim() == "all" {
         return Ok(CueList(dme::internals::confidence::Cue::all()));
     }
-    let cues = s
-        .split(',')
-        .filter(|p| !p.trim().is_empty())
-        .map(|p| p.parse())
-        .collect::<Result<Vec<_>, _>>()?;
-    if cues.is_empty() {
-        return Err("no cue given".into());
-    }
-    Ok(CueList(cues))
+    comma_list(s, "cue").map(CueList)
 }
 
 /// A comma-separated detection rule list as one argument.
@@ -156,15 +148,20 @@ fn parse_cues(s: &str) -> Result<CueList, String> {
 struct RuleList(Vec<dme::internals::apps::detect::Rule>);
 
 fn parse_rules(s: &str) -> Result<RuleList, String> {
-    let rules = s
+    comma_list(s, "rule").map(RuleList)
+}
+
+/// The non-empty items of a comma-separated list, each parsed; at least one.
+fn comma_list<T: std::str::FromStr<Err = String>>(s: &str, what: &str) -> Result<Vec<T>, String> {
+    let items = s
         .split(',')
         .filter(|p| !p.trim().is_empty())
         .map(|p| p.parse())
-        .collect::<Result<Vec<_>, _>>()?;
-    if rules.is_empty() {
-        return Err("no rule given".into());
+        .collect::<Result<Vec<T>, _>>()?;
+    if items.is_empty() {
+        return Err(format!("no {what} given"));
     }
-    Ok(RuleList(rules))
+    Ok(items)
 }
 
 /// A comma-separated method list as one argument (a bare `Vec` would make clap expect many).
