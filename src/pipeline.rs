@@ -201,9 +201,11 @@ pub fn estimate_with_confidence(
         image,
         &options.pyramid,
         |level, k, needed| {
-            // Averaging 2^k × 2^k pixels divides their rounding's variance by 4^k.
+            // Averaging 2^k × 2^k pixels divides their rounding's variance by 4^k, and a
+            // coarse level's pixel scale is already in the band JPEG keeps its noise in.
             let quantisation = options.quantisation.clone().map(|mut q| {
                 q.weight /= (1u64 << (2 * k)) as f32;
+                q.jpeg &= k == 0;
                 q
             });
             let level_options = EstimateOptions {
@@ -261,7 +263,7 @@ fn estimate_level(
             cfg.noise_level = Some([level.a, level.b]);
         } else if cfg.noise_sigma.is_none() {
             cfg.noise_sigma = Some(timings.time("noise estimate", || {
-                likelihood::noise::estimate_noise_sigma(image)
+                likelihood::noise::estimate_noise_sigma_of(image, quant.is_some_and(|q| q.jpeg))
             }));
         }
         cfg

@@ -378,3 +378,55 @@ fn a_map_in_sigma_or_diameter_reads_back_as_the_same_radii_in_every_format() {
         }
     }
 }
+
+/// The median of a map file's radii.
+fn median_radius(path: &std::path::Path) -> f32 {
+    let map = dme::internals::imageio::read_map(path, Default::default()).unwrap();
+    let mut v = map.data.clone();
+    v.sort_by(f32::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn a_noisy_jpeg_reads_its_blur_where_the_same_pixels_in_a_png_read_sharper() {
+    use dme::internals::dataset::camera::{develop, Camera};
+    use dme::Plane;
+    use rand::{Rng, SeedableRng};
+    // Light with texture at every scale, blurred by a 4-px disk, then a camera at high ISO
+    // that saves a JPEG of quality 80.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (w, h) = (192, 192);
+    let cells: Vec<f32> = (0..256)
+        .map(|_| 0.03 + 0.6 * rng.random::<f32>().powi(2))
+        .collect();
+    let sharp = Plane::from_fn(w, h, |x, y| {
+        cells[((x / 11 + 7 * (y / 9)) * 31 + (x / 5 + y / 13) * 17) % 256]
+    });
+    let truth = 4.0;
+    let blurred = dme::internals::blur::gather_blur(&sharp, &Plane::filled(w, h, truth)).unwrap();
+    let camera = Camera {
+        shot: 3e-3,
+        read: 1e-5,
+        sharpen: 0.0,
+        jpeg_quality: Some(80),
+    };
+    let developed = develop(&[blurred], &camera, &mut rng).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (jpg, png) = (dir.path().join("shot.jpg"), dir.path().join("shot.png"));
+    std::fs::write(&jpg, developed.jpeg.as_ref().unwrap()).unwrap();
+    dme::internals::imageio::write_grey_png(&png, &developed.planes[0], 8).unwrap();
+    let read = |input: &std::path::Path, name: &str| {
+        let out = dir.path().join(name);
+        let o = estimate(input, &out, &["--method", "ml", "--max-radius", "6"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        median_radius(&out)
+    };
+    let (from_jpeg, from_png) = (read(&jpg, "jpg.npy"), read(&png, "png.npy"));
+    // The JPEG's noise is measured where JPEG keeps it; the PNG of its decoded pixels does not
+    // say that it was a JPEG, and its noise, hidden at the pixel scale, reads as sharp texture.
+    assert!((from_jpeg - truth).abs() < 0.75, "JPEG read {from_jpeg} px");
+    assert!(
+        from_png < from_jpeg - 0.5,
+        "PNG {from_png} px, JPEG {from_jpeg} px"
+    );
+}

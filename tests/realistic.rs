@@ -103,6 +103,9 @@ fn linear_light_sets_are_clean_and_a_cameras() {
         assert!(ne.camera.is_some());
         let ci = dme::internals::imageio::load_image(&clean.image_path(ce)).unwrap();
         let ni = dme::internals::imageio::load_image(&camera.image_path(ne)).unwrap();
+        // The camera's version is the JPEG it stored, so that its reader knows it is one.
+        assert!(ne.image.ends_with(".jpg"), "{}", ne.image);
+        assert!(ni.jpeg && !ci.jpeg);
         let rms = (ci.channels[1]
             .data
             .iter()

@@ -37,6 +37,8 @@ pub struct ColorImage {
     pub luminance_weights: [f32; 3],
     /// The samples were floating point (no quantisation step).
     pub float_samples: bool,
+    /// The file was a JPEG: its values were quantised in 8×8 DCT blocks.
+    pub jpeg: bool,
 }
 
 impl Default for ColorImage {
@@ -51,6 +53,7 @@ impl Default for ColorImage {
             transfer: Transfer::Srgb,
             luminance_weights: REC709_WEIGHTS,
             float_samples: false,
+            jpeg: false,
         }
     }
 }
@@ -134,7 +137,12 @@ impl ColorImage {
             // The paper's protocol: stored values, Rec.601 luminance.
             None => (Transfer::Linear, [0.299, 0.587, 0.114]),
         };
-        let weight = if self.channels.len() == 1 {
+        // A grey photograph stored as RGB rounds once, not in three independent channels.
+        let grey = self.channels.len() == 1
+            || self.channels[1..]
+                .iter()
+                .all(|c| c.data == self.channels[0].data);
+        let weight = if grey {
             1.0
         } else {
             weights.iter().map(|w| w * w).sum()
@@ -143,6 +151,7 @@ impl ColorImage {
             transfer,
             step,
             weight,
+            jpeg: self.jpeg,
         })
     }
 
@@ -312,6 +321,7 @@ pub fn load_image_with(path: &Path, options: &ReadOptions) -> Result<ColorImage>
         transfer,
         luminance_weights: weights.unwrap_or(REC709_WEIGHTS),
         float_samples,
+        jpeg: format == image::ImageFormat::Jpeg,
     })
 }
 

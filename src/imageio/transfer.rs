@@ -132,8 +132,8 @@ impl<'de> Deserialize<'de> for Transfer {
 }
 
 /// How an integer file's code values round the light: the tone curve they were encoded with,
-/// the step between codes (1/255 for 8 bits), and Σ w² of the luminance weights (1 for grey;
-/// the channels round independently).
+/// the step between codes (1/255 for 8 bits), Σ w² of the luminance weights (1 for grey;
+/// the channels round independently), and whether JPEG quantised them in DCT blocks.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Quantisation {
     /// The tone curve the codes were encoded with.
@@ -142,6 +142,9 @@ pub struct Quantisation {
     pub step: f32,
     /// Σ w² of the luminance weights (1 for grey).
     pub weight: f32,
+    /// The values were JPEG-coded: its quantisation removes most of the noise at the highest
+    /// frequencies and keeps it in the likelihood's band (docs/DESIGN.md §9).
+    pub jpeg: bool,
 }
 
 impl Quantisation {

@@ -287,7 +287,9 @@ pub fn compute_feature_banded(
     let sigma = match (cfg.noise_sigma, &level) {
         (Some(s), _) => s.max(noise::FLOOR),
         (None, Some(_)) => 1.0,
-        (None, None) => timings.time("noise estimate", || noise::estimate_noise_sigma(image)),
+        (None, None) => timings.time("noise estimate", || {
+            noise::estimate_noise_sigma_of(image, quant.is_some_and(|q| q.jpeg))
+        }),
     };
     let radii = cfg.radii();
     let bank = GaborBank::new(cfg.window, cfg.orientations, cfg.diagonals);

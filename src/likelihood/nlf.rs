@@ -38,17 +38,18 @@ const BAND_QUANTILE: f64 = 1.16;
 /// Smallest variance an image is given (σ = 1e-4 of full scale).
 pub const VARIANCE_FLOOR: f32 = 1e-8;
 
-/// Immerkær's σ of one block, on the pixels whose 3×3 neighbourhood stays inside one 8×8
-/// JPEG block; with the number of pixels used.
-fn block_sigma(img: &Plane, x0: usize, y0: usize) -> (f64, usize) {
+/// Immerkær's σ of one block, on the pixels whose 3×3 neighbourhood stays inside one JPEG
+/// block (`jpeg` px a side on this plane); with the number of pixels used.
+fn block_sigma(img: &Plane, x0: usize, y0: usize, jpeg: usize) -> (f64, usize) {
     let mut sum = 0.0f64;
     let mut n = 0usize;
+    let edge = |v: usize| jpeg >= 3 && (v.is_multiple_of(jpeg) || v % jpeg == jpeg - 1);
     for y in y0 + 1..y0 + BLOCK - 1 {
-        if y % 8 == 0 || y % 8 == 7 {
+        if edge(y) {
             continue;
         }
         for x in x0 + 1..x0 + BLOCK - 1 {
-            if x % 8 == 0 || x % 8 == 7 {
+            if edge(x) {
                 continue;
             }
             sum += super::noise::immerkaer_at(img, x, y).abs();
@@ -64,8 +65,27 @@ fn block_sigma(img: &Plane, x0: usize, y0: usize) -> (f64, usize) {
 
 /// Estimate the noise-level function of `img` (values in the analysed domain, e.g. linear
 /// light), given how its file rounded it.
+///
+/// A JPEG's quantisation removes most of the noise at the pixel scale, which the 3×3 operator
+/// measures, and keeps it at the lower frequencies the likelihood's filters see: measured at
+/// the pixel scale, a JPEG of a noisy photograph reads nearly clean and its noise is then
+/// read as sharp texture. So a JPEG's noise is measured on the image halved, where the
+/// operator's band is the likelihood's (for white noise both scales read the same σ).
 pub fn estimate(img: &Plane, quant: Option<&Quantisation>) -> NoiseLevel {
+    let jpeg = quant.is_some_and(|q| q.jpeg);
+    if jpeg && img.width >= 4 * BLOCK && img.height >= 4 * BLOCK {
+        estimate_at(&crate::pyramid::downscale_half(img), quant, 2)
+    } else {
+        estimate_at(img, quant, 1)
+    }
+}
+
+/// [`estimate`] on `img`, which is a photograph averaged over `scale`² pixels: the σ read
+/// is scaled back to the photograph's white noise, and the rounding (white at the photograph's
+/// pixels) is as at scale 1.
+fn estimate_at(img: &Plane, quant: Option<&Quantisation>, scale: usize) -> NoiseLevel {
     let (w, h) = (img.width, img.height);
+    let jpeg = 8 / scale;
     let mut blocks: Vec<(f64, f64)> = Vec::new();
     let mut used = 0;
     let mut y = 0;
@@ -79,9 +99,9 @@ pub fn estimate(img: &Plane, quant: Option<&Quantisation>) -> NoiseLevel {
                 }
             }
             mean /= (BLOCK * BLOCK) as f64;
-            let (s, n) = block_sigma(img, x, y);
+            let (s, n) = block_sigma(img, x, y, jpeg);
             used = n;
-            blocks.push((mean, s));
+            blocks.push((mean, s * scale as f64));
             x += BLOCK;
         }
         y += BLOCK;
@@ -223,6 +243,7 @@ mod tests {
             transfer: Transfer::Srgb,
             step: 1.0 / 255.0,
             weight: 1.0,
+            jpeg: false,
         };
         let img = Plane::from_fn(256, 256, |x, y| {
             let v = ((x + 3 * y) as f32 * 0.01).sin() * 0.3 + 0.5;
@@ -239,6 +260,62 @@ mod tests {
         );
         // In linear light the rounding is larger in the highlights.
         assert!(quant.variance(0.8) > 4.0 * quant.variance(0.02));
+    }
+
+    /// `light` (linear, in [0, 1]) written as an 8-bit sRGB JPEG of `quality` and decoded
+    /// back to linear light.
+    fn through_jpeg(light: &Plane, quality: u8) -> Plane {
+        use crate::imageio::transfer::{linear_to_srgb, srgb_to_linear};
+        let codes: Vec<u8> = light
+            .data
+            .iter()
+            .map(|&l| (linear_to_srgb(l.clamp(0.0, 1.0)) * 255.0).round() as u8)
+            .collect();
+        let mut file = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut file, quality)
+            .encode(
+                &codes,
+                light.width as u32,
+                light.height as u32,
+                image::ExtendedColorType::L8,
+            )
+            .unwrap();
+        let decoded = image::load_from_memory(&file).unwrap().to_luma8();
+        Plane::from_vec(
+            light.width,
+            light.height,
+            decoded
+                .pixels()
+                .map(|p| srgb_to_linear(p.0[0] as f32 / 255.0))
+                .collect(),
+        )
+    }
+
+    #[test]
+    fn a_jpeg_keeps_the_noise_that_its_quantisation_hides_at_the_pixel_scale() {
+        let (a, b) = (2e-3f32, 1e-5f32);
+        let noisy = noisy_ramp(a, b, 11);
+        let jpeg = through_jpeg(&noisy, 85);
+        let quant = |jpeg| Quantisation {
+            transfer: Transfer::Srgb,
+            step: 1.0 / 255.0,
+            weight: 1.0,
+            jpeg,
+        };
+        let mid = 0.3;
+        let truth = a * mid + b;
+        // Read as if the file were not a JPEG, the noise nearly vanishes…
+        let pixel_scale = estimate(&jpeg, Some(&quant(false))).variance(mid);
+        assert!(pixel_scale < 0.1 * truth, "{pixel_scale} vs {truth}");
+        // …and in the likelihood's band it is found again.
+        let band = estimate(&jpeg, Some(&quant(true))).variance(mid);
+        assert!(
+            (0.6 * truth..1.5 * truth).contains(&band),
+            "{band} vs {truth}"
+        );
+        // White noise reads the same at both scales.
+        let white = estimate(&noisy, Some(&quant(true))).variance(mid);
+        assert!((white - truth).abs() < 0.25 * truth, "{white} vs {truth}");
     }
 
     #[test]

@@ -31,6 +31,17 @@ fn immerkaer(img: &Plane, x0: usize, y0: usize, w: usize, h: usize) -> f64 {
     (std::f64::consts::PI / 2.0).sqrt() * sum / (6.0 * (w - 2) as f64 * (h - 2) as f64)
 }
 
+/// The robust σ_z of an image as the likelihood needs it: of a JPEG (`jpeg`) measured on the
+/// image halved, in the likelihood's band, where JPEG's quantisation keeps the noise that it
+/// removes at the pixel scale (docs/DESIGN.md §9; white noise reads the same σ at both).
+pub fn estimate_noise_sigma_of(img: &Plane, jpeg: bool) -> f32 {
+    if jpeg && img.width >= 4 * BLOCK && img.height >= 4 * BLOCK {
+        (2.0 * estimate_noise_sigma(&crate::pyramid::downscale_half(img))).max(FLOOR)
+    } else {
+        estimate_noise_sigma(img)
+    }
+}
+
 /// The robust σ_z of a luminance image in [0, 1].
 pub fn estimate_noise_sigma(img: &Plane) -> f32 {
     let (w, h) = (img.width, img.height);

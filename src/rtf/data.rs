@@ -250,6 +250,10 @@ pub fn local_stats(image: &Plane, window: usize) -> Vec<Plane> {
     vec![energy, contrast]
 }
 
+/// Version of how base inputs are computed from their settings: bump it whenever the same
+/// settings would give different inputs, so cached ones are recomputed.
+const INPUTS_VERSION: u32 = 2;
+
 /// The cache file of an image's base inputs under `cache_dir`: keyed by the settings that
 /// produce them and by the image file's content, so a replaced image is never read from a
 /// stale entry.
@@ -261,6 +265,7 @@ pub fn cache_path(
     cfg: &RtfConfig,
 ) -> PathBuf {
     let key = serde_json::json!({
+        "inputs": INPUTS_VERSION,
         "transfer": transfer.to_string(),
         "likelihood": cfg.likelihood,
         "edge": cfg.edge,

@@ -154,6 +154,8 @@ pub fn deblur_image(
             transfer: image.transfer.clone(),
             luminance_weights: image.luminance_weights,
             float_samples: image.float_samples,
+            // New values, not the JPEG's.
+            jpeg: false,
         },
         stats,
     ))

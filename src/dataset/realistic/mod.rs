@@ -24,7 +24,7 @@ pub mod scenes;
 
 /// Version of the set's recipe: bump it whenever the same seed would give different files, so
 /// cached copies are rebuilt.
-pub const SET_VERSION: u32 = 2;
+pub const SET_VERSION: u32 = 3;
 /// Blur radius quantisation of the RGB-D layers, in pixels.
 pub const RGBD_RADIUS_STEP: f32 = 0.05;
 /// File written last into a complete cached set; holds the cache key.
@@ -325,18 +325,33 @@ impl SetWriter {
         let truth = format!("{TRUTH_DIR}/{}.exr", s.id);
         let sharp = format!("{SHARP_DIR}/{}.png", s.id);
         let mut rng = stream(opts.seed, index, 1);
-        let (clean, noisy) = if self.linear {
+        // The camera's version is its JPEG file, as a camera stores it.
+        let (clean, noisy, noisy_jpeg) = if self.linear {
             let clean = develop(&s.image, &Camera::clean(), &mut rng)?.planes;
-            let camera = develop(&s.image, &Camera::moderate_iso_jpeg(), &mut rng)?.planes;
-            (clean, camera)
+            let camera = develop(&s.image, &Camera::moderate_iso_jpeg(), &mut rng)?;
+            (clean, camera.planes, camera.jpeg)
         } else {
             (
                 s.image.clone(),
                 add_encoded_noise(&s.image, opts.noise_sigma, &mut rng)?,
+                None,
             )
         };
-        for (set, pixels) in [(&self.clean, &clean), (&self.noisy, &noisy)] {
-            write_color_png(&set.join(&image), pixels, 8)?;
+        for (set, pixels, jpeg) in [
+            (&self.clean, &clean, None),
+            (&self.noisy, &noisy, noisy_jpeg.as_ref()),
+        ] {
+            match jpeg {
+                Some(bytes) => {
+                    let path = set.join(jpeg_image_path(&image));
+                    crate::imageio::write_atomic(&path, |w| {
+                        use std::io::Write;
+                        w.write_all(bytes)
+                            .map_err(|e| DmeError::output(&path, e.to_string()).with_source(e))
+                    })?;
+                }
+                None => write_color_png(&set.join(&image), pixels, 8)?,
+            }
             write_exr(&set.join(&truth), &s.ground_truth)?;
             write_color_png(&set.join(&sharp), &s.sharp, 8)?;
         }
@@ -397,6 +412,11 @@ impl SetWriter {
                         camera: (self.linear && label != "clean")
                             .then(|| camera.clone())
                             .flatten(),
+                        image: if self.linear && label != "clean" {
+                            jpeg_image_path(&e.image)
+                        } else {
+                            e.image.clone()
+                        },
                         ..e.clone()
                     })
                     .collect(),
@@ -404,6 +424,14 @@ impl SetWriter {
             Dataset::write_manifest(dir, &manifest)?;
         }
         Ok(())
+    }
+}
+
+/// Where a camera's JPEG of the image at `png` (a set-relative `.png` path) is stored.
+fn jpeg_image_path(png: &str) -> String {
+    match png.strip_suffix(".png") {
+        Some(stem) => format!("{stem}.jpg"),
+        None => png.to_string(),
     }
 }
 
@@ -424,7 +452,7 @@ pub fn noisy_name(space: BlurSpace) -> &'static str {
     }
 }
 
-/// The default cache directory of the bundled set: `realistic-v1` in [`crate::cache_root`].
+/// The default cache directory of the bundled set: `realistic-vN` in [`crate::cache_root`].
 pub fn default_cache_dir() -> PathBuf {
     crate::cache_root().join(format!("realistic-v{SET_VERSION}"))
 }
