@@ -94,7 +94,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let batch =
         args.inputs.len() > 1 || args.output.is_dir() || args.inputs.iter().any(|p| p.is_dir());
     let (jobs, preview) = plan(&args, batch)?;
-    let model = load_model(method, args.model.as_deref())?;
+    let mut model = load_model(method, args.model.as_deref())?;
+    args.likelihood.apply_to(&mut model);
     let context = RunContext {
         method,
         model_name: model.as_ref().map(|m| {

@@ -437,6 +437,8 @@ fn methods_and_models(args: &Args) -> anyhow::Result<(Vec<Method>, Models)> {
     if wanted.contains(&Method::Full) {
         models.full = load(&args.model_full, Method::Full)?;
     }
+    args.likelihood.apply_to(&mut models.rtf);
+    args.likelihood.apply_to(&mut models.full);
     let mut methods = Vec::new();
     for m in wanted {
         if models.available(m) {

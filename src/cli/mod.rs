@@ -182,10 +182,11 @@ pub struct LikelihoodArgs {
     /// Noise σ on [0, 1] intensities, 0-0.5, for every pixel (default: as --noise-model).
     #[arg(long, value_parser = parse_noise_sigma)]
     noise_sigma: Option<f32>,
-    /// Noise the ML methods assume: camera (a noise-level function of the intensity plus the
-    /// file's rounding, estimated from each image) or global (one σ per image, the paper's).
-    #[arg(long, value_name = "MODEL", default_value = "camera")]
-    noise_model: dme::internals::likelihood::NoiseModel,
+    /// Noise the likelihood assumes: camera (a noise-level function of the intensity plus the
+    /// file's rounding, estimated from each image) or global (one σ per image, the paper's)
+    /// [default: camera; for rtf and full, what the model file says]
+    #[arg(long, value_name = "MODEL")]
+    noise_model: Option<dme::internals::likelihood::NoiseModel>,
 }
 
 fn parse_window(s: &str) -> Result<usize, String> {
@@ -264,10 +265,19 @@ impl LikelihoodArgs {
                 window: self.window,
                 r_step: self.r_step,
                 noise_sigma: self.noise_sigma,
-                noise: self.noise_model,
+                noise: self
+                    .noise_model
+                    .unwrap_or(dme::internals::likelihood::NoiseModel::Camera),
                 ..Default::default()
             },
             ..Default::default()
+        }
+    }
+
+    /// `model` made to assume the noise model the command line names, if it names one.
+    pub fn apply_to(&self, model: &mut Option<dme::internals::rtf::Model>) {
+        if let (Some(noise), Some(m)) = (self.noise_model, model.as_mut()) {
+            m.config.likelihood.noise = noise;
         }
     }
 }
