@@ -292,20 +292,22 @@ pub fn estimate_pyramid_with_confidence<E: From<crate::error::DmeError>>(
     ) -> std::result::Result<(Plane, Vec<Plane>), E>,
     reports: &mut Vec<LevelReport>,
 ) -> std::result::Result<(Plane, Vec<Plane>), E> {
+    // Level 0 is the photograph itself unless it is reduced to the working size.
     let work = match options.work_pixels {
-        Some(px) if image.len() as u64 > px => reduce_to(image, px),
-        _ => image.clone(),
+        Some(px) if image.len() as u64 > px => std::borrow::Cow::Owned(reduce_to(image, px)),
+        _ => std::borrow::Cow::Borrowed(image),
     };
     let coarse = options.coarse_levels(work.width, work.height);
-    let mut levels = vec![work];
+    let mut coarser: Vec<Plane> = Vec::with_capacity(coarse);
     for _ in 0..coarse {
-        let next = downscale_half(levels.last().expect("level 0"));
-        levels.push(next);
+        let next = downscale_half(coarser.last().unwrap_or(&work));
+        coarser.push(next);
     }
+    let levels: Vec<&Plane> = std::iter::once(&*work).chain(&coarser).collect();
     // Coarsest level first, whole. `evidence` is how much of each pixel's value some level
     // read inside its range (1) rather than at its top, where it saturates (0).
     let top = levels.len() - 1;
-    let (mut fused, mut confidence) = estimate_level(&levels[top], top, None)?;
+    let (mut fused, mut confidence) = estimate_level(levels[top], top, None)?;
     let mut evidence = fused.map(fine_weight);
     reports.push(LevelReport {
         level: top,
@@ -314,7 +316,7 @@ pub fn estimate_pyramid_with_confidence<E: From<crate::error::DmeError>>(
         needed: 1.0,
     });
     for k in (0..top).rev() {
-        let level = &levels[k];
+        let level = levels[k];
         // The map so far, at level k's size and in its pixels.
         let coarse_map = resample(&fused, level.width, level.height).map(|r| 2.0 * r);
         let coarse_evidence = resample(&evidence, level.width, level.height);
@@ -347,35 +349,27 @@ pub fn estimate_pyramid_with_confidence<E: From<crate::error::DmeError>>(
             continue;
         }
         let (fine, fine_conf) = estimate_level(level, k, Some(&needed))?;
-        // Per pixel: the weight of level k's reading, and the evidence of the result.
-        let (fine_share, next_evidence): (Vec<f32>, Vec<f32>) = (0..level.len())
-            .map(|i| {
-                let (c, e, f) = (coarse_map.data[i], coarse_evidence.data[i], fine.data[i]);
-                if settled(c, e) {
-                    return (0.0, 1.0);
-                }
+        drop(needed);
+        // Per pixel: the weight of level k's reading, and the evidence of the result, blended
+        // into the coarser planes in place (at 24 MP each plane is 96 MB).
+        let (mut map, mut ev, mut conf) = (coarse_map, coarse_evidence, coarse_conf);
+        for i in 0..level.len() {
+            let (c, e, f) = (map.data[i], ev.data[i], fine.data[i]);
+            let (w, next) = if settled(c, e) {
+                (0.0, 1.0)
+            } else {
                 let wc = e * coarse_weight(c);
                 (1.0 - wc, (1.0 - wc) * fine_weight(f).max(e) + wc * e)
-            })
-            .unzip();
-        let blend = |coarse: &Plane, fine: &Plane| {
-            Plane::from_vec(
-                level.width,
-                level.height,
-                fine_share
-                    .iter()
-                    .zip(coarse.data.iter().zip(&fine.data))
-                    .map(|(&w, (&cv, &fv))| w * fv + (1.0 - w) * cv)
-                    .collect(),
-            )
-        };
-        confidence = coarse_conf
-            .iter()
-            .zip(&fine_conf)
-            .map(|(cc, fc)| blend(cc, fc))
-            .collect();
-        fused = blend(&coarse_map, &fine);
-        evidence = Plane::from_vec(level.width, level.height, next_evidence);
+            };
+            map.data[i] = w * f + (1.0 - w) * c;
+            ev.data[i] = next;
+            for (cc, fc) in conf.iter_mut().zip(&fine_conf) {
+                cc.data[i] = w * fc.data[i] + (1.0 - w) * cc.data[i];
+            }
+        }
+        fused = map;
+        evidence = ev;
+        confidence = conf;
     }
     if (fused.width, fused.height) == (image.width, image.height) {
         return Ok((fused, confidence));

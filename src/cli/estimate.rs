@@ -366,6 +366,11 @@ impl RunContext<'_> {
             quantisation: photo.quantisation(&args.read.input_transfer),
             ..self.options.clone()
         };
+        let input_transfer = photo
+            .transfer_as(&args.read.input_transfer)
+            .map_or("encoded".to_string(), |t| t.to_string());
+        // The colour planes are not needed again: a 24-megapixel RGB photograph holds 288 MB.
+        drop(photo);
         let mut levels = Vec::new();
         let dme::Estimate { map, confidence } = dme::internals::pipeline::estimate_with_confidence(
             &image,
@@ -397,11 +402,7 @@ impl RunContext<'_> {
             units: args.units,
             method: self.method.name().to_string(),
             model: self.model_name.clone(),
-            input_transfer: Some(
-                photo
-                    .transfer_as(&args.read.input_transfer)
-                    .map_or("encoded".to_string(), |t| t.to_string()),
-            ),
+            input_transfer: Some(input_transfer),
             dme_version: env!("CARGO_PKG_VERSION").to_string(),
             source: Some(job.input.display().to_string()),
             width: map.width,
