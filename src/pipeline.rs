@@ -345,7 +345,7 @@ fn estimate_whole(
             map
         }
         Method::Ml | Method::Ml1 => {
-            let feature = ml_feature(image, method, options, timings)?;
+            let feature = ml_feature(image, method, options, false, timings)?;
             cues.spread = feature.spread;
             feature
                 .radii
@@ -358,7 +358,7 @@ fn estimate_whole(
             // The edge methods have no likelihood of their own: read the two-orientation one
             // when a cue needs it.
             if options.confidence.iter().any(|c| c.needs_likelihood()) {
-                let feature = ml_feature(image, Method::Ml, options, timings)?;
+                let feature = ml_feature(image, Method::Ml, options, false, timings)?;
                 cues.spread = feature.spread;
                 cues.ml = feature.radii.into_iter().next();
             }
@@ -401,6 +401,7 @@ fn ml_feature(
     image: &Plane,
     method: Method,
     options: &EstimateOptions,
+    radii_only: bool,
     timings: &mut Timings,
 ) -> Result<likelihood::Feature> {
     let mut cfg = options.likelihood.clone();
@@ -408,6 +409,7 @@ fn ml_feature(
         cfg.orientations = likelihood::Orientations::One;
     }
     cfg.k = 1;
+    cfg.radii_only = radii_only;
     likelihood::compute_feature_rounded(image, &cfg, options.quantisation.as_ref(), timings)
 }
 
@@ -420,7 +422,7 @@ fn estimate_map(
     timings: &mut Timings,
 ) -> Result<Plane> {
     match method {
-        Method::Ml | Method::Ml1 => Ok(ml_feature(image, method, options, timings)?
+        Method::Ml | Method::Ml1 => Ok(ml_feature(image, method, options, true, timings)?
             .radii
             .into_iter()
             .next()

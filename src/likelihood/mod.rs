@@ -108,6 +108,10 @@ pub struct LikelihoodConfig {
     pub max_iterations: usize,
     /// Relative change of the iterate that stops the fixed-point iterations.
     pub tolerance: f32,
+    /// Keep only the radii planes, not the relative log-likelihoods and spreads (the ML map
+    /// alone: at 50 MP those planes would hold 0.8 GB). Not part of a model.
+    #[serde(skip)]
+    pub radii_only: bool,
 }
 
 impl Default for LikelihoodConfig {
@@ -127,6 +131,7 @@ impl Default for LikelihoodConfig {
             // stationary in s, so more iterations do not move the maxima (DESIGN.md §2).
             max_iterations: 1,
             tolerance: 1e-4,
+            radii_only: false,
         }
     }
 }
@@ -318,8 +323,13 @@ pub fn compute_feature_banded(
     };
     let k = cfg.k;
     let mut radii_out = vec![Plane::new(w, h); k];
-    let mut rel_out = vec![Plane::new(w, h); k];
-    let mut spread_out = vec![Plane::new(w, h); SPREAD_NATS.len()];
+    let (rels, spreads) = if cfg.radii_only {
+        (0, 0)
+    } else {
+        (k, SPREAD_NATS.len())
+    };
+    let mut rel_out = vec![Plane::new(w, h); rels];
+    let mut spread_out = vec![Plane::new(w, h); spreads];
     let band_rows = band_rows.clamp(1, h);
     let use_fma = crate::simd::avx2_fma();
     let mut y0 = 0;
@@ -388,11 +398,13 @@ pub fn compute_feature_banded(
         });
         for (r, row) in rows.into_iter().enumerate() {
             let y = y0 + r;
-            for c in 0..k {
-                radii_out[c]
+            for (c, plane) in radii_out.iter_mut().enumerate() {
+                plane
                     .row_mut(y)
                     .copy_from_slice(&row.radii[c * w..(c + 1) * w]);
-                rel_out[c]
+            }
+            for (c, plane) in rel_out.iter_mut().enumerate() {
+                plane
                     .row_mut(y)
                     .copy_from_slice(&row.rel[c * w..(c + 1) * w]);
             }
