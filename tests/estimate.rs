@@ -339,6 +339,13 @@ fn shipped_models_run_through_the_cli() {
     let b = dme::internals::imageio::read_map(&dir.path().join("full.npy"), Default::default())
         .unwrap();
     assert_eq!(a, b);
+    // The shipped models run with the camera noise model; --noise-model overrides it.
+    let global = dir.path().join("global.npy");
+    assert!(estimate(&input, &global, &["--noise-model", "global"])
+        .status
+        .success());
+    let g = dme::internals::imageio::read_map(&global, Default::default()).unwrap();
+    assert_ne!(a, g, "--noise-model global must reach the model");
     // --model with a method that takes none is refused.
     let o = estimate(&input, &out, &["--method", "ml", "--model", "x.rtf"]);
     assert!(!o.status.success());
