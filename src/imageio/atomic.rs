@@ -98,6 +98,15 @@ pub fn check_output_path(path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Write `bytes` to `path` atomically ([`write_atomic`]).
+pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic(path, |w| {
+        use std::io::Write;
+        w.write_all(bytes)
+            .map_err(|e| crate::error::DmeError::output(path, e.to_string()).with_source(e))
+    })
+}
+
 /// Write `path` atomically: `fill` writes into a temporary file in the same folder, which is
 /// renamed over `path` only when `fill` succeeded.
 pub fn write_atomic(

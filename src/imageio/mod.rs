@@ -16,7 +16,9 @@ pub mod transfer;
 
 use std::path::Path;
 
-pub use atomic::{check_output_path, remove_in_progress_on_interrupt, write_atomic, AtomicDir};
+pub use atomic::{
+    check_output_path, remove_in_progress_on_interrupt, write_atomic, write_bytes_atomic, AtomicDir,
+};
 pub use guard::Protected;
 pub use limits::{ReadOptions, DEFAULT_MAX_PIXELS};
 pub use map::{

@@ -64,20 +64,12 @@ fn block_sigma(img: &Plane, x0: usize, y0: usize, jpeg: usize) -> (f64, usize) {
 }
 
 /// Estimate the noise-level function of `img` (values in the analysed domain, e.g. linear
-/// light), given how its file rounded it.
-///
-/// A JPEG's quantisation removes most of the noise at the pixel scale, which the 3×3 operator
-/// measures, and keeps it at the lower frequencies the likelihood's filters see: measured at
-/// the pixel scale, a JPEG of a noisy photograph reads nearly clean and its noise is then
-/// read as sharp texture. So a JPEG's noise is measured on the image halved, where the
-/// operator's band is the likelihood's (for white noise both scales read the same σ).
+/// light), given how its file rounded it. A JPEG's is measured on the image halved
+/// ([`super::noise::measured_plane`]): at the pixel scale a JPEG of a noisy photograph reads
+/// nearly clean, and its noise would then be read as sharp texture.
 pub fn estimate(img: &Plane, quant: Option<&Quantisation>) -> NoiseLevel {
-    let jpeg = quant.is_some_and(|q| q.jpeg);
-    if jpeg && img.width >= 4 * BLOCK && img.height >= 4 * BLOCK {
-        estimate_at(&crate::pyramid::downscale_half(img), quant, 2)
-    } else {
-        estimate_at(img, quant, 1)
-    }
+    let (plane, scale) = super::noise::measured_plane(img, quant.is_some_and(|q| q.jpeg));
+    estimate_at(&plane, quant, scale)
 }
 
 /// [`estimate`] on `img`, which is a photograph averaged over `scale`² pixels: the σ read

@@ -31,15 +31,25 @@ fn immerkaer(img: &Plane, x0: usize, y0: usize, w: usize, h: usize) -> f64 {
     (std::f64::consts::PI / 2.0).sqrt() * sum / (6.0 * (w - 2) as f64 * (h - 2) as f64)
 }
 
-/// The robust σ_z of an image as the likelihood needs it: of a JPEG (`jpeg`) measured on the
-/// image halved, in the likelihood's band, where JPEG's quantisation keeps the noise that it
-/// removes at the pixel scale (docs/DESIGN.md §9; white noise reads the same σ at both).
-pub fn estimate_noise_sigma_of(img: &Plane, jpeg: bool) -> f32 {
+/// The plane a noise estimate of `img` measures, and how many of `img`'s pixels a side one of
+/// its pixels averages. A JPEG's (`jpeg`) is the image halved: JPEG's quantisation removes most
+/// of the noise at the pixel scale, where the 3×3 operator looks, and keeps it in the band the
+/// likelihood's filters see (docs/DESIGN.md §9; white noise reads the same σ at both scales).
+pub(crate) fn measured_plane(img: &Plane, jpeg: bool) -> (std::borrow::Cow<'_, Plane>, usize) {
     if jpeg && img.width >= 4 * BLOCK && img.height >= 4 * BLOCK {
-        (2.0 * estimate_noise_sigma(&crate::pyramid::downscale_half(img))).max(FLOOR)
+        (
+            std::borrow::Cow::Owned(crate::pyramid::downscale_half(img)),
+            2,
+        )
     } else {
-        estimate_noise_sigma(img)
+        (std::borrow::Cow::Borrowed(img), 1)
     }
+}
+
+/// The robust σ_z of an image as the likelihood needs it ([`measured_plane`]).
+pub fn estimate_noise_sigma_of(img: &Plane, jpeg: bool) -> f32 {
+    let (plane, scale) = measured_plane(img, jpeg);
+    (scale as f32 * estimate_noise_sigma(&plane)).max(FLOOR)
 }
 
 /// The robust σ_z of a luminance image in [0, 1].

@@ -329,11 +329,7 @@ pub fn cached_base_inputs(
             let _ = std::fs::create_dir_all(dir);
         }
         let bytes = base.to_bytes();
-        let _ = crate::imageio::write_atomic(cf, |w| {
-            use std::io::Write;
-            w.write_all(&bytes)
-                .map_err(|e| crate::error::DmeError::output(cf, e.to_string()).with_source(e))
-        });
+        let _ = crate::imageio::write_bytes_atomic(cf, &bytes);
     }
     Ok(base)
 }

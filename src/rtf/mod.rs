@@ -148,12 +148,7 @@ impl Model {
 
     /// Write the model atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let bytes = file::encode(self);
-        crate::imageio::write_atomic(path, |w| {
-            use std::io::Write;
-            w.write_all(&bytes)
-                .map_err(|e| DmeError::output(path, e.to_string()).with_source(e))
-        })
+        crate::imageio::write_bytes_atomic(path, &file::encode(self))
     }
 
     /// The model shipped inside the binary: the full method's (`with_basis`) or RTF_K's.

@@ -343,12 +343,7 @@ impl SetWriter {
         ] {
             match jpeg {
                 Some(bytes) => {
-                    let path = set.join(jpeg_image_path(&image));
-                    crate::imageio::write_atomic(&path, |w| {
-                        use std::io::Write;
-                        w.write_all(bytes)
-                            .map_err(|e| DmeError::output(&path, e.to_string()).with_source(e))
-                    })?;
+                    crate::imageio::write_bytes_atomic(&set.join(jpeg_image_path(&image)), bytes)?
                 }
                 None => write_color_png(&set.join(&image), pixels, 8)?,
             }

@@ -391,12 +391,7 @@ pub fn write_synthetic_set(out: &Path, opts: &SynthOptions, progress: bool) -> R
             let image = match &sample.jpeg {
                 Some(bytes) => {
                     let image = format!("images/{id}.jpg");
-                    let path = out.join(&image);
-                    crate::imageio::write_atomic(&path, |w| {
-                        use std::io::Write;
-                        w.write_all(bytes)
-                            .map_err(|e| DmeError::output(&path, e.to_string()).with_source(e))
-                    })?;
+                    crate::imageio::write_bytes_atomic(&out.join(&image), bytes)?;
                     image
                 }
                 None => {
