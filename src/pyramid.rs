@@ -51,10 +51,16 @@ pub struct PyramidOptions {
     pub work_pixels: Option<u64>,
 }
 
+/// `--max-radius` by default: four coarse levels where the photograph allows them (2048 px a
+/// side or more). A blur within 4 % of the coarsest level's reach or past it reads far too
+/// small (the finer levels cannot read it), so the default reaches well past the 10–60 px of
+/// photographs (docs/RESULTS.md §5.2).
+pub const DEFAULT_MAX_RADIUS: f32 = 96.0;
+
 impl Default for PyramidOptions {
     fn default() -> Self {
         PyramidOptions {
-            max_radius: 48.0,
+            max_radius: DEFAULT_MAX_RADIUS,
             work_pixels: None,
         }
     }
@@ -443,7 +449,9 @@ mod tests {
     #[test]
     fn levels_reach_the_largest_radius_while_the_image_allows() {
         let o = PyramidOptions::default();
-        assert_eq!(o.coarse_levels(4000, 3000), 3);
+        assert_eq!(o.coarse_levels(4000, 3000), 4);
+        assert_eq!(o.coarse_levels(6000, 4000), 4);
+        assert_eq!(o.coarse_levels(2048, 1024), 3);
         assert_eq!(o.coarse_levels(360, 360), 1);
         assert_eq!(o.coarse_levels(1024, 1024), 3);
         assert_eq!(o.coarse_levels(250, 250), 0);

@@ -222,7 +222,7 @@ fn parse_noise_sigma(s: &str) -> Result<f32, String> {
 pub struct PyramidArgs {
     /// Largest blur radius to read, px of the photograph: the photograph is also analysed
     /// halved, quartered, … until the coarsest level reads it (6 keeps one level, 6-256).
-    #[arg(long, value_name = "PX", default_value_t = 48.0, value_parser = parse_max_radius)]
+    #[arg(long, value_name = "PX", default_value_t = dme::internals::pyramid::DEFAULT_MAX_RADIUS, value_parser = parse_max_radius)]
     max_radius: f32,
     /// Largest working size analysed, in megapixels: a larger photograph is reduced to it and
     /// its map brought back to full size, following the photograph's edges.
