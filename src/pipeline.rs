@@ -345,7 +345,9 @@ fn estimate_whole(
             map
         }
         Method::Ml | Method::Ml1 => {
-            let feature = ml_feature(image, method, options, false, timings)?;
+            // The likelihood's spread planes only for the cues that read them.
+            let radii_only = !options.confidence.iter().any(|c| c.needs_likelihood());
+            let feature = ml_feature(image, method, options, radii_only, timings)?;
             cues.spread = feature.spread;
             feature
                 .radii
