@@ -187,6 +187,21 @@ pub struct LikelihoodArgs {
     /// [default: camera; for rtf and full, what the model file says]
     #[arg(long, value_name = "MODEL")]
     noise_model: Option<dme::internals::likelihood::NoiseModel>,
+    /// Pixels between the likelihood curves computed, 1-4: the curves between are interpolated
+    /// [default: 2; for rtf and full, what the model file says]
+    #[arg(long, value_name = "PX", value_parser = parse_curve_step)]
+    curve_step: Option<usize>,
+}
+
+fn parse_curve_step(s: &str) -> Result<usize, String> {
+    let v: usize = s
+        .parse()
+        .map_err(|_| format!("'{s}' is not a whole number"))?;
+    let (lo, hi) = dme::internals::likelihood::CURVE_STEP_RANGE;
+    if !(lo..=hi).contains(&v) {
+        return Err(format!("{v} is outside {lo}-{hi}"));
+    }
+    Ok(v)
 }
 
 fn parse_window(s: &str) -> Result<usize, String> {
@@ -268,16 +283,22 @@ impl LikelihoodArgs {
                 noise: self
                     .noise_model
                     .unwrap_or(dme::internals::likelihood::NoiseModel::Camera),
+                curve_step: self
+                    .curve_step
+                    .unwrap_or(dme::internals::likelihood::LikelihoodConfig::default().curve_step),
                 ..Default::default()
             },
             ..Default::default()
         }
     }
 
-    /// `model` made to assume the noise model the command line names, if it names one.
+    /// `model` made to assume the noise model and curve step the command line names, if any.
     pub fn apply_to(&self, model: &mut Option<dme::internals::rtf::Model>) {
         if let (Some(noise), Some(m)) = (self.noise_model, model.as_mut()) {
             m.config.likelihood.noise = noise;
+        }
+        if let (Some(step), Some(m)) = (self.curve_step, model.as_mut()) {
+            m.config.likelihood.curve_step = step;
         }
     }
 }

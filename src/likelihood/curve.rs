@@ -346,14 +346,46 @@ pub fn k_maxima(curve: &[f32], radii: &[f32], k: usize, out: &mut Vec<(f32, f32)
 /// wide where the likelihood cannot tell radii apart (flat texture, large blur, two
 /// explanations far apart), narrow where it singles one out.
 pub fn spread(curve: &[f32], radii: &[f32], peak: f32, floor: f32) -> f32 {
-    let (mut lo, mut hi) = (peak, peak);
+    spreads(curve, radii, peak, [floor])[0]
+}
+
+/// [`spread`] at several floors, in one scan from each end.
+pub fn spreads<const N: usize>(
+    curve: &[f32],
+    radii: &[f32],
+    peak: f32,
+    floors: [f32; N],
+) -> [f32; N] {
+    // The radii ascend: the first and the last sample that reach a floor bound its span.
+    let (mut lo, mut hi) = ([peak; N], [peak; N]);
+    let mut found = [false; N];
+    let mut left = N;
     for (&c, &r) in curve.iter().zip(radii) {
-        if c >= floor {
-            lo = lo.min(r);
-            hi = hi.max(r);
+        for f in 0..N {
+            if !found[f] && c >= floors[f] {
+                found[f] = true;
+                lo[f] = r.min(peak);
+                left -= 1;
+            }
+        }
+        if left == 0 {
+            break;
         }
     }
-    hi - lo
+    let (mut found, mut left) = ([false; N], N);
+    for (&c, &r) in curve.iter().zip(radii).rev() {
+        for f in 0..N {
+            if !found[f] && c >= floors[f] {
+                found[f] = true;
+                hi[f] = r.max(peak);
+                left -= 1;
+            }
+        }
+        if left == 0 {
+            break;
+        }
+    }
+    std::array::from_fn(|f| hi[f] - lo[f])
 }
 
 #[cfg(test)]
@@ -366,6 +398,10 @@ mod tests {
         let curve = [0.0, -5.0, -1.0, -9.0, -0.5];
         assert_eq!(spread(&curve, &radii, 0.5, -1.0), 2.0);
         assert_eq!(spread(&curve, &radii, 0.5, -0.1), 0.0);
+        assert_eq!(
+            spreads(&curve, &radii, 0.5, [-0.1, -1.0, -9.0]),
+            [0.0, 2.0, 2.0]
+        );
     }
 
     #[test]

@@ -108,6 +108,11 @@ pub struct LikelihoodConfig {
     pub max_iterations: usize,
     /// Relative change of the iterate that stops the fixed-point iterations.
     pub tolerance: f32,
+    /// Pixels between the curves computed, along rows and columns: 1 computes every pixel's
+    /// curve; with more, the curves of the pixels between are interpolated bilinearly from
+    /// those around them (DESIGN.md §2, "Curve lattice").
+    #[serde(default = "LikelihoodConfig::every_pixel")]
+    pub curve_step: usize,
     /// Keep only the radii planes, not the relative log-likelihoods and spreads (the ML map
     /// alone: at 50 MP those planes would hold 0.8 GB). Not part of a model.
     #[serde(skip)]
@@ -131,6 +136,10 @@ impl Default for LikelihoodConfig {
             // stationary in s, so more iterations do not move the maxima (DESIGN.md §2).
             max_iterations: 1,
             tolerance: 1e-4,
+            // Curves two pixels apart, the rest interpolated: the curves vary over the 41-px
+            // window, not from pixel to pixel, so the maps stay within ±0.005 px MAE at a third
+            // of the cost (DESIGN.md §2).
+            curve_step: 2,
             radii_only: false,
         }
     }
@@ -163,11 +172,20 @@ pub const WINDOW_RANGE: (usize, usize) = (5, 201);
 /// Radius grid steps accepted, px: finer than 0.01 only costs time.
 pub const R_STEP_RANGE: (f32, f32) = (0.01, 1.0);
 
+/// Curve lattice steps accepted, px: past 4 the lattice is coarser than the curves vary.
+pub const CURVE_STEP_RANGE: (usize, usize) = (1, 4);
+
 /// Smallest image side accepted; smaller images are refused (larger ones smaller than the
 /// window are mirror-padded, as at every border).
 pub const MIN_SIDE: usize = 8;
 
 impl LikelihoodConfig {
+    /// What a configuration that does not give `curve_step` means: a curve at every pixel,
+    /// as every model file written before the lattice existed was trained with.
+    fn every_pixel() -> usize {
+        1
+    }
+
     /// The radius grid r_min, r_min + step, …, r_max.
     pub fn radii(&self) -> Vec<f32> {
         let n = ((self.r_max - self.r_min) / self.r_step).round() as usize + 1;
@@ -204,6 +222,12 @@ impl LikelihoodConfig {
             return Err(DmeError::Config(format!(
                 "max_iterations = {} must be in 1-100",
                 self.max_iterations
+            )));
+        }
+        if !(CURVE_STEP_RANGE.0..=CURVE_STEP_RANGE.1).contains(&self.curve_step) {
+            return Err(DmeError::Config(format!(
+                "curve step = {} must be in {}-{}",
+                self.curve_step, CURVE_STEP_RANGE.0, CURVE_STEP_RANGE.1
             )));
         }
         if self.radii().len() < 2 {
@@ -330,11 +354,36 @@ pub fn compute_feature_banded(
     };
     let mut rel_out = vec![Plane::new(w, h); rels];
     let mut spread_out = vec![Plane::new(w, h); spreads];
-    let band_rows = band_rows.clamp(1, h);
+    let step = cfg.curve_step.max(1);
+    // A band starts on a lattice row, so the lattice of a band ends where the next begins.
+    let band_rows = band_rows.clamp(1, h).div_ceil(step) * step;
     let use_fma = crate::simd::avx2_fma();
+    let ctx = CurveContext {
+        plans: &plans,
+        tables: &tables,
+        fp,
+    };
+    let all_columns: Vec<usize> = (0..w).collect();
+    let lattice_columns = lattice_positions(w, step);
+    let lattice_index: Vec<usize> = (0..lattice_columns.len()).collect();
+    let column_weights = lattice_weights(w, &lattice_columns);
+    // The curves of the band's last lattice row, which the next band starts on.
+    let mut carried: Option<(usize, Vec<f32>)> = None;
     let mut y0 = 0;
     while y0 < h {
         let y1 = (y0 + band_rows).min(h);
+        // Rows of the band's lattice: y0, y0 + step, …, and the lattice row at or after the
+        // band's last row.
+        let last_lattice_row = if y1 < h { y1 } else { h - 1 };
+        let lattice_rows: Vec<usize> = if step == 1 {
+            Vec::new()
+        } else {
+            let mut rows: Vec<usize> = (y0..last_lattice_row).step_by(step).collect();
+            rows.push(last_lattice_row);
+            rows
+        };
+        let pass_end = if step == 1 { y1 } else { last_lattice_row + 1 };
+        let pass_width = if step == 1 { w } else { lattice_columns.len() };
         let passes: Vec<BandPass> = timings.time("filter responses", || {
             // One task per (subset, column frequency): a dozen, not two.
             let jobs: Vec<(usize, usize)> = plans
@@ -345,14 +394,23 @@ pub fn compute_feature_banded(
             let mut columns = jobs
                 .par_iter()
                 .map(|&(si, j)| {
-                    responses::horizontal_column_dispatch(
+                    let full = responses::horizontal_column_dispatch(
                         &grads[si],
                         &plans[si].col_taps[j],
                         bank.half,
                         y0,
-                        y1,
+                        pass_end,
                         use_fma,
-                    )
+                    );
+                    if step == 1 {
+                        full
+                    } else {
+                        // The vertical passes only run at the lattice's columns.
+                        (
+                            keep_columns(&full.0, w, &lattice_columns),
+                            keep_columns(&full.1, w, &lattice_columns),
+                        )
+                    }
                 })
                 .collect::<Vec<_>>()
                 .into_iter();
@@ -361,41 +419,108 @@ pub fn compute_feature_banded(
                 .map(|p| {
                     let (re, im) = columns.by_ref().take(p.col_taps.len()).unzip();
                     BandPass {
-                        width: w,
-                        rows: y1 - y0 + 2 * bank.half,
+                        width: pass_width,
+                        rows: pass_end - y0 + 2 * bank.half,
                         re,
                         im,
                     }
                 })
                 .collect()
         });
-        let rows: Vec<RowFeature> = timings.time("likelihood curves", || {
-            (0..y1 - y0)
-                .into_par_iter()
-                .map_init(
-                    || RowScratch::new(w, &plans, radii.len()),
-                    |scratch, r| {
-                        let mut out = RowFeature::new(w, k);
+        let new_scratch = || RowScratch::new(pass_width, &plans, radii.len());
+        let rows: Vec<RowFeature> = if step == 1 {
+            timings.time("likelihood curves", || {
+                (0..y1 - y0)
+                    .into_par_iter()
+                    .map_init(new_scratch, |scratch, r| {
                         let whiten = inv_variance.as_ref().map(|v| v.row(y0 + r));
-                        #[cfg(target_arch = "x86_64")]
-                        if use_fma {
-                            // SAFETY: the CPU supports AVX2 and FMA (checked at run time).
-                            unsafe {
-                                row_feature_fma(
-                                    &passes, &plans, &tables, &radii, fp, r, whiten, scratch,
-                                    &mut out,
-                                )
-                            };
-                            return out;
-                        }
-                        row_feature::<false>(
-                            &passes, &plans, &tables, &radii, fp, r, whiten, scratch, &mut out,
-                        );
+                        let mut out = RowFeature::new(w, k);
+                        row_curves(&ctx, &passes, r, &all_columns, whiten, scratch, |x, c| {
+                            out.set(x, c, &radii, k)
+                        });
                         out
-                    },
+                    })
+                    .collect()
+            })
+        } else {
+            let n_radii = radii.len();
+            let computed: Vec<Vec<f32>> = timings.time("likelihood curves", || {
+                lattice_rows
+                    .par_iter()
+                    .map_init(new_scratch, |scratch, &y| {
+                        if let Some((cy, curves)) = &carried {
+                            if *cy == y {
+                                return curves.clone();
+                            }
+                        }
+                        let whiten: Option<Vec<f32>> = inv_variance.as_ref().map(|v| {
+                            let row = v.row(y);
+                            lattice_columns.iter().map(|&x| row[x]).collect()
+                        });
+                        let mut curves = vec![0f32; lattice_columns.len() * n_radii];
+                        row_curves(
+                            &ctx,
+                            &passes,
+                            y - y0,
+                            &lattice_index,
+                            whiten.as_deref(),
+                            scratch,
+                            |i, c| curves[i * n_radii..(i + 1) * n_radii].copy_from_slice(c),
+                        );
+                        curves
+                    })
+                    .collect()
+            });
+            let rows = timings.time("likelihood maxima", || {
+                (y0..y1)
+                    .into_par_iter()
+                    .map_init(
+                        || (vec![0f32; n_radii], Vec::new()),
+                        |(curve, between), y| {
+                            let at = lattice_rows.partition_point(|&ly| ly <= y) - 1;
+                            // The lattice's curves at row y: its own, or interpolated between
+                            // the lattice rows either side; then along the row per pixel.
+                            let row: &[f32] = if lattice_rows[at] == y {
+                                &computed[at]
+                            } else {
+                                let (ya, yb) = (lattice_rows[at], lattice_rows[at + 1]);
+                                let wy = (y - ya) as f32 / (yb - ya) as f32;
+                                between.clear();
+                                between.extend(
+                                    computed[at]
+                                        .iter()
+                                        .zip(&computed[at + 1])
+                                        .map(|(&a, &b)| a + wy * (b - a)),
+                                );
+                                between
+                            };
+                            let mut out = RowFeature::new(w, k);
+                            for (x, &(kx, wx)) in column_weights.iter().enumerate() {
+                                let own = &row[kx * n_radii..(kx + 1) * n_radii];
+                                if wx == 0.0 {
+                                    out.set(x, own, &radii, k);
+                                } else {
+                                    let next = &row[(kx + 1) * n_radii..(kx + 2) * n_radii];
+                                    for ((c, &a), &b) in curve.iter_mut().zip(own).zip(next) {
+                                        *c = a + wx * (b - a);
+                                    }
+                                    out.set(x, curve, &radii, k);
+                                }
+                            }
+                            out
+                        },
+                    )
+                    .collect()
+            });
+            carried = (y1 < h).then(|| {
+                let last = computed.len() - 1;
+                (
+                    lattice_rows[last],
+                    computed.into_iter().nth(last).unwrap_or_default(),
                 )
-                .collect()
-        });
+            });
+            rows
+        };
         for (r, row) in rows.into_iter().enumerate() {
             let y = y0 + r;
             for (c, plane) in radii_out.iter_mut().enumerate() {
@@ -425,6 +550,44 @@ pub fn compute_feature_banded(
     })
 }
 
+/// Positions of the curve lattice along a side of `n` pixels: every `step`-th, and the last.
+fn lattice_positions(n: usize, step: usize) -> Vec<usize> {
+    let mut at: Vec<usize> = (0..n).step_by(step.max(1)).collect();
+    if at.last() != Some(&(n - 1)) {
+        at.push(n - 1);
+    }
+    at
+}
+
+/// The values of a band of rows `w` wide at `columns` only.
+fn keep_columns(band: &[f32], w: usize, columns: &[usize]) -> Vec<f32> {
+    band.chunks_exact(w)
+        .flat_map(|row| columns.iter().map(move |&x| row[x]))
+        .collect()
+}
+
+/// Per pixel along a side, the lattice position at or before it and its weight on the next.
+fn lattice_weights(n: usize, lattice: &[usize]) -> Vec<(usize, f32)> {
+    (0..n)
+        .map(|x| {
+            let k = lattice.partition_point(|&l| l <= x) - 1;
+            if lattice[k] == x {
+                (k, 0.0)
+            } else {
+                let (a, b) = (lattice[k], lattice[k + 1]);
+                (k, (x - a) as f32 / (b - a) as f32)
+            }
+        })
+        .collect()
+}
+
+/// What every row's curves need besides the row itself.
+struct CurveContext<'a> {
+    plans: &'a [SubsetPlan],
+    tables: &'a [SubsetTables<'a>],
+    fp: FixedPoint,
+}
+
 struct RowScratch {
     /// Responses per subset, per filter, per pixel.
     p: Vec<Vec<Vec<f32>>>,
@@ -433,7 +596,6 @@ struct RowScratch {
     chunk_p: Vec<[f32; LANES]>,
     curve: Vec<[f32; LANES]>,
     lane_curve: Vec<f32>,
-    maxima: Vec<(f32, f32)>,
 }
 
 impl RowScratch {
@@ -448,7 +610,6 @@ impl RowScratch {
             chunk_p: vec![[0f32; LANES]; max_filters],
             curve: vec![[0f32; LANES]; n_radii],
             lane_curve: vec![0f32; n_radii],
-            maxima: Vec::new(),
         }
     }
 }
@@ -458,6 +619,7 @@ struct RowFeature {
     radii: Vec<f32>,
     rel: Vec<f32>,
     spread: Vec<f32>,
+    maxima: Vec<(f32, f32)>,
 }
 
 impl RowFeature {
@@ -466,43 +628,76 @@ impl RowFeature {
             radii: vec![0f32; w * k],
             rel: vec![0f32; w * k],
             spread: vec![0f32; w * SPREAD_NATS.len()],
+            maxima: Vec::with_capacity(k + 1),
+        }
+    }
+
+    /// The feature of pixel `x` from its curve.
+    #[inline]
+    fn set(&mut self, x: usize, curve: &[f32], radii: &[f32], k: usize) {
+        let w = self.spread.len() / SPREAD_NATS.len();
+        curve::k_maxima(curve, radii, k, &mut self.maxima);
+        let best = self.maxima[0].1;
+        for (c, &(rad, ll)) in self.maxima.iter().enumerate() {
+            self.radii[c * w + x] = rad;
+            self.rel[c * w + x] = ll - best;
+        }
+        let floors = SPREAD_NATS.map(|nats| best - nats);
+        let spreads = curve::spreads(curve, radii, self.maxima[0].0, floors);
+        for (c, spread) in spreads.into_iter().enumerate() {
+            self.spread[c * w + x] = spread;
         }
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn row_feature_fma(
+/// The curves of band-local row `r` at `columns`, handed to `sink` as (index into `columns`,
+/// curve). Runs the AVX2 kernels when the CPU has them.
+#[inline]
+fn row_curves(
+    ctx: &CurveContext,
     passes: &[BandPass],
-    plans: &[SubsetPlan],
-    tables: &[SubsetTables],
-    radii: &[f32],
-    fp: FixedPoint,
     r: usize,
+    columns: &[usize],
     whiten: Option<&[f32]>,
     scratch: &mut RowScratch,
-    out: &mut RowFeature,
+    sink: impl FnMut(usize, &[f32]),
 ) {
-    row_feature::<true>(passes, plans, tables, radii, fp, r, whiten, scratch, out)
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::avx2_fma() {
+        // SAFETY: the CPU supports AVX2 and FMA (checked at run time).
+        unsafe { row_curves_fma(ctx, passes, r, columns, whiten, scratch, sink) };
+        return;
+    }
+    row_curves_with::<false>(ctx, passes, r, columns, whiten, scratch, sink)
 }
 
-/// The feature of band-local row `r`: responses of every filter, then the curve and its maxima
-/// for each chunk of pixels.
-#[inline(always)]
-fn row_feature<const FMA: bool>(
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn row_curves_fma(
+    ctx: &CurveContext,
     passes: &[BandPass],
-    plans: &[SubsetPlan],
-    tables: &[SubsetTables],
-    radii: &[f32],
-    fp: FixedPoint,
     r: usize,
+    columns: &[usize],
     whiten: Option<&[f32]>,
     scratch: &mut RowScratch,
-    out: &mut RowFeature,
+    sink: impl FnMut(usize, &[f32]),
 ) {
-    let w = passes[0].width;
-    let k = out.radii.len() / w;
-    for (si, plan) in plans.iter().enumerate() {
+    row_curves_with::<true>(ctx, passes, r, columns, whiten, scratch, sink)
+}
+
+/// The responses of every filter along band-local row `r`, then the curves at `columns`, a
+/// chunk of pixels at a time.
+#[inline(always)]
+fn row_curves_with<const FMA: bool>(
+    ctx: &CurveContext,
+    passes: &[BandPass],
+    r: usize,
+    columns: &[usize],
+    whiten: Option<&[f32]>,
+    scratch: &mut RowScratch,
+    mut sink: impl FnMut(usize, &[f32]),
+) {
+    for (si, plan) in ctx.plans.iter().enumerate() {
         for &(fi, partner) in &plan.passes {
             let (col, tr, ti) = &plan.filters[fi];
             match partner {
@@ -535,55 +730,48 @@ fn row_feature<const FMA: bool>(
             }
         }
     }
-    let mut x0 = 0;
-    while x0 < w {
-        let n_valid = LANES.min(w - x0);
+    let n = columns.len();
+    let mut i0 = 0;
+    while i0 < n {
+        let n_valid = LANES.min(n - i0);
+        // Lanes past the end repeat the last pixel; their results are dropped.
+        let lane_column = |l: usize| columns[i0 + l.min(n_valid - 1)];
         for c in scratch.curve.iter_mut() {
             *c = [0.0; LANES];
         }
-        for (si, t) in tables.iter().enumerate() {
+        for (si, t) in ctx.tables.iter().enumerate() {
             let nf = scratch.p[si].len();
             for fi in 0..nf {
                 let src = &scratch.p[si][fi];
                 let dst = &mut scratch.chunk_p[fi];
                 for l in 0..LANES {
-                    // Lanes past the row's end repeat its last pixel; their results are dropped.
-                    dst[l] = src[x0 + l.min(n_valid - 1)];
+                    dst[l] = src[lane_column(l)];
                 }
                 if let Some(inv) = whiten {
                     for l in 0..LANES {
-                        dst[l] *= inv[x0 + l.min(n_valid - 1)];
+                        dst[l] *= inv[lane_column(l)];
                     }
                 }
             }
+            let (p, fp) = (&scratch.chunk_p[..nf], ctx.fp);
             if FMA {
                 #[cfg(target_arch = "x86_64")]
                 // SAFETY: FMA is only true when AVX2 and FMA were detected at run time.
                 unsafe {
-                    curve::accumulate_subset_avx2(t, &scratch.chunk_p[..nf], fp, &mut scratch.curve)
+                    curve::accumulate_subset_avx2(t, p, fp, &mut scratch.curve)
                 };
                 #[cfg(not(target_arch = "x86_64"))]
-                curve::accumulate_subset::<FMA>(t, &scratch.chunk_p[..nf], fp, &mut scratch.curve);
+                curve::accumulate_subset::<FMA>(t, p, fp, &mut scratch.curve);
             } else {
-                curve::accumulate_subset::<FMA>(t, &scratch.chunk_p[..nf], fp, &mut scratch.curve);
+                curve::accumulate_subset::<FMA>(t, p, fp, &mut scratch.curve);
             }
         }
         for l in 0..n_valid {
             for (j, c) in scratch.curve.iter().enumerate() {
                 scratch.lane_curve[j] = c[l];
             }
-            curve::k_maxima(&scratch.lane_curve, radii, k, &mut scratch.maxima);
-            let best = scratch.maxima[0].1;
-            for (c, &(rad, ll)) in scratch.maxima.iter().enumerate() {
-                out.radii[c * w + x0 + l] = rad;
-                out.rel[c * w + x0 + l] = ll - best;
-            }
-            let peak = scratch.maxima[0].0;
-            for (c, nats) in SPREAD_NATS.iter().enumerate() {
-                out.spread[c * w + x0 + l] =
-                    curve::spread(&scratch.lane_curve, radii, peak, best - nats);
-            }
+            sink(i0 + l, &scratch.lane_curve);
         }
-        x0 += LANES;
+        i0 += LANES;
     }
 }

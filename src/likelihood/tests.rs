@@ -239,17 +239,68 @@ fn flat_tiny_and_noisy_images_give_finite_maps() {
 
 #[test]
 fn banded_processing_matches_a_single_band() {
-    // Rows are processed in bands for memory; the result must not depend on the band split.
+    // Rows are processed in bands for memory; the result must not depend on the band split,
+    // whether every pixel's curve is computed or a lattice's (whose bands start on its rows).
     let img = blur_uniform(&sharp_scene(64, 80, 5), 2.0);
-    let cfg = LikelihoodConfig {
-        k: 2,
-        window: 21,
+    for curve_step in [1, 2, 3] {
+        let cfg = LikelihoodConfig {
+            k: 2,
+            window: 21,
+            curve_step,
+            ..Default::default()
+        };
+        let whole = compute_feature(&img, &cfg, &mut Timings::default()).unwrap();
+        for band in [7, 16] {
+            let banded =
+                compute_feature_banded(&img, &cfg, None, band, &mut Timings::default()).unwrap();
+            assert_eq!(whole.radii, banded.radii, "step {curve_step}, band {band}");
+            assert_eq!(whole.rel_loglik, banded.rel_loglik);
+            assert_eq!(whole.spread, banded.spread);
+        }
+    }
+}
+
+#[test]
+fn a_curve_lattice_reads_its_own_pixels_exactly_and_interpolates_the_rest_closely() {
+    // Odd sides, so the last row and column join the lattice between its regular positions.
+    let (w, h) = (61, 53);
+    let img = blur_uniform(&sharp_scene(w, h, 9), 2.5);
+    let cfg = |curve_step| LikelihoodConfig {
+        curve_step,
         ..Default::default()
     };
-    let whole = compute_feature(&img, &cfg, &mut Timings::default()).unwrap();
-    let banded = compute_feature_banded(&img, &cfg, None, 16, &mut Timings::default()).unwrap();
-    assert_eq!(whole.radii, banded.radii);
-    assert_eq!(whole.rel_loglik, banded.rel_loglik);
+    let every = compute_feature(&img, &cfg(1), &mut Timings::default()).unwrap();
+    let lattice = compute_feature(&img, &cfg(2), &mut Timings::default()).unwrap();
+    let on_lattice = |v: usize, n: usize| v.is_multiple_of(2) || v == n - 1;
+    let (mut between, mut diff) = (0usize, 0f32);
+    for y in 0..h {
+        for x in 0..w {
+            if on_lattice(x, w) && on_lattice(y, h) {
+                for c in 0..cfg(1).k {
+                    assert_eq!(every.radii[c].get(x, y), lattice.radii[c].get(x, y));
+                    assert_eq!(
+                        every.rel_loglik[c].get(x, y),
+                        lattice.rel_loglik[c].get(x, y)
+                    );
+                }
+                for c in 0..SPREAD_NATS.len() {
+                    assert_eq!(every.spread[c].get(x, y), lattice.spread[c].get(x, y));
+                }
+            } else {
+                between += 1;
+                diff += (every.radii[0].get(x, y) - lattice.radii[0].get(x, y)).abs();
+            }
+        }
+    }
+    let mean = diff / between as f32;
+    assert!(
+        mean < 0.03,
+        "interpolated pixels read {mean} px from their own curves"
+    );
+    assert!(
+        (median(&lattice.radii[0].data) - 2.5).abs() <= 0.3,
+        "the lattice reads the blur"
+    );
 }
 
 #[test]
