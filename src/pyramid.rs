@@ -323,24 +323,35 @@ pub fn estimate_pyramid_with_confidence<E: From<crate::error::DmeError>>(
     });
     for k in (0..top).rev() {
         let level = levels[k];
-        // The map so far, at level k's size and in its pixels.
-        let coarse_map = resample(&fused, level.width, level.height).map(|r| 2.0 * r);
-        let coarse_evidence = resample(&evidence, level.width, level.height);
-        let coarse_conf: Vec<Plane> = confidence
-            .iter()
-            .map(|c| resample(c, level.width, level.height))
-            .collect();
+        // The map so far, at level k's size and in its pixels. Made twice, before and after
+        // level k's estimate, so that it does not sit in memory beside it (at 50 MP the two
+        // planes take 400 MB).
+        let coarse_planes = || {
+            (
+                resample(&fused, level.width, level.height).map(|r| 2.0 * r),
+                resample(&evidence, level.width, level.height),
+            )
+        };
         let settled = |c: f32, e: f32| e >= 1.0 && c >= SKIP_ABOVE;
-        let needed = Plane::from_vec(
-            level.width,
-            level.height,
-            coarse_map
-                .data
+        let needed = {
+            let (coarse_map, coarse_evidence) = coarse_planes();
+            Plane::from_vec(
+                level.width,
+                level.height,
+                coarse_map
+                    .data
+                    .iter()
+                    .zip(&coarse_evidence.data)
+                    .map(|(&c, &e)| if settled(c, e) { 0.0 } else { 1.0 })
+                    .collect(),
+            )
+        };
+        let coarse_conf = || -> Vec<Plane> {
+            confidence
                 .iter()
-                .zip(&coarse_evidence.data)
-                .map(|(&c, &e)| if settled(c, e) { 0.0 } else { 1.0 })
-                .collect(),
-        );
+                .map(|c| resample(c, level.width, level.height))
+                .collect()
+        };
         let share = needed.data.iter().filter(|&&v| v > 0.0).count() as f64 / needed.len() as f64;
         reports.push(LevelReport {
             level: k,
@@ -349,16 +360,15 @@ pub fn estimate_pyramid_with_confidence<E: From<crate::error::DmeError>>(
             needed: share,
         });
         if share == 0.0 {
-            fused = coarse_map;
-            evidence = coarse_evidence;
-            confidence = coarse_conf;
+            (fused, evidence) = coarse_planes();
+            confidence = coarse_conf();
             continue;
         }
         let (fine, fine_conf) = estimate_level(level, k, Some(&needed))?;
         drop(needed);
         // Per pixel: the weight of level k's reading, and the evidence of the result, blended
         // into the coarser planes in place (at 24 MP each plane is 96 MB).
-        let (mut map, mut ev, mut conf) = (coarse_map, coarse_evidence, coarse_conf);
+        let ((mut map, mut ev), mut conf) = (coarse_planes(), coarse_conf());
         for i in 0..level.len() {
             let (c, e, f) = (map.data[i], ev.data[i], fine.data[i]);
             let (w, next) = if settled(c, e) {
