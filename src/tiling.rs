@@ -15,14 +15,17 @@
 //!   gradient, so on tiled images the edge maps are those of each tile plus its margin.
 //!
 //! Images up to [`TILE_ABOVE_PIXELS`] are never tiled (their results are exact).
-//! Deblurring uses the same tiles (`crate::apps::deblur_planes_tiled`), with its own margin.
+//! Deblurring uses the same tiling (`crate::apps::deblur_planes_tiled`), with its own sizes.
 
 use crate::plane::Plane;
 
-/// Images with more pixels than this are tiled (1536², ~2.4 MP).
-pub const TILE_ABOVE_PIXELS: usize = 1536 * 1536;
-/// Side of a tile's core.
-pub const TILE_CORE: usize = 1024;
+/// Images with more pixels than this are tiled (1152², ~1.3 MP): the default method's
+/// working set is about 1.1 kB per pixel, so an image of this size peaks at 1.4 GB
+/// (docs/DESIGN.md §11).
+pub const TILE_ABOVE_PIXELS: usize = 1152 * 1152;
+/// Side of a tile's core: with its margins a tile has 896² pixels, whose working set leaves
+/// room under 2 GB for a 50 MP photograph's own planes.
+pub const TILE_CORE: usize = 768;
 /// Margin estimated around every core and discarded.
 pub const TILE_MARGIN: usize = 64;
 

@@ -18,7 +18,7 @@ use crate::blur::{check_map_finite, check_map_size, SpatialBlur, MAX_RADIUS};
 use crate::error::{DmeError, Result};
 use crate::imageio::ColorImage;
 use crate::plane::Plane;
-use crate::tiling::{tiles, TILE_ABOVE_PIXELS, TILE_CORE};
+use crate::tiling::tiles;
 
 mod radii;
 pub use radii::{blur_radii, local_minimum};
@@ -162,15 +162,15 @@ pub fn deblur_image(
 }
 
 /// Deblur 1 to 4 planes of one image together (they share the blur of `map`). Photographs over
-/// [`TILE_ABOVE_PIXELS`] are solved tile by tile (see [`deblur_planes_tiled`]).
+/// [`DEBLUR_TILE_ABOVE_PIXELS`] are solved tile by tile (see [`deblur_planes_tiled`]).
 pub fn deblur_planes(
     channels: &[Plane],
     map: &Plane,
     cfg: &DeblurConfig,
 ) -> Result<(Vec<Plane>, DeblurStats)> {
     check_planes(channels, map)?;
-    if map.len() > TILE_ABOVE_PIXELS {
-        solve_tiles(channels, map, cfg, TILE_CORE, DEBLUR_TILE_MARGIN)
+    if map.len() > DEBLUR_TILE_ABOVE_PIXELS {
+        solve_tiles(channels, map, cfg, DEBLUR_TILE_CORE, DEBLUR_TILE_MARGIN)
     } else {
         deblur_whole(channels, map, cfg)
     }
@@ -182,6 +182,10 @@ pub fn deblur_planes(
 /// tolerance each problem stops on its own residual, so tiles and the whole image differ a
 /// little everywhere (57 dB PSNR in the test below).
 pub const DEBLUR_TILE_MARGIN: usize = 64;
+/// Photographs with more pixels than this are deblurred in tiles (1536², ~2.4 MP).
+pub const DEBLUR_TILE_ABOVE_PIXELS: usize = 1536 * 1536;
+/// Side of a deblurring tile's core.
+pub const DEBLUR_TILE_CORE: usize = 1024;
 
 /// Deblur in overlapping tiles of `core`² plus `margin` on every side, one after the other, so
 /// that memory is that of one tile (a 24-megapixel RGB photograph solved whole needs over 5 GB).
