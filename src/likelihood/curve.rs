@@ -289,20 +289,8 @@ pub fn k_maxima(curve: &[f32], radii: &[f32], k: usize, out: &mut Vec<(f32, f32)
     let n = curve.len();
     let step = if n > 1 { radii[1] - radii[0] } else { 0.0 };
     let (lo, hi) = (radii[0], radii[n - 1]);
-    for i in 0..n {
+    let mut consider = |i: usize| {
         let c = curve[i];
-        let left_ok = i == 0 || c > curve[i - 1];
-        let right_ok = i == n - 1 || c >= curve[i + 1];
-        // An end point is a maximum when it exceeds its neighbour.
-        let is_max = match (i == 0, i == n - 1) {
-            (true, true) => true,
-            (true, false) => c > curve[1],
-            (false, true) => c > curve[n - 2],
-            _ => left_ok && right_ok,
-        };
-        if !is_max {
-            continue;
-        }
         let candidate = if i == 0 || i == n - 1 {
             (radii[i], c)
         } else {
@@ -325,6 +313,29 @@ pub fn k_maxima(curve: &[f32], radii: &[f32], k: usize, out: &mut Vec<(f32, f32)
             out.insert(at, candidate);
             out.truncate(k);
         }
+    };
+    // An end point is a maximum when it exceeds its neighbour.
+    if n == 1 || curve[0] > curve[1] {
+        consider(0);
+    }
+    // Interior maxima found 64 samples at a time as a bit mask, without a branch per sample:
+    // a curve has few maxima, and a branch on each sample mispredicts on wiggly ones.
+    let mut start = 1;
+    while start + 1 < n {
+        let end = (start + 64).min(n - 1);
+        let mut bits = 0u64;
+        for i in start..end {
+            let is_max = (curve[i] > curve[i - 1]) & (curve[i] >= curve[i + 1]);
+            bits |= (is_max as u64) << (i - start);
+        }
+        while bits != 0 {
+            consider(start + bits.trailing_zeros() as usize);
+            bits &= bits - 1;
+        }
+        start = end;
+    }
+    if n > 1 && curve[n - 1] > curve[n - 2] {
+        consider(n - 1);
     }
     if out.is_empty() {
         // Flat or NaN-free plateau curve: take the first highest sample.
@@ -349,41 +360,42 @@ pub fn spread(curve: &[f32], radii: &[f32], peak: f32, floor: f32) -> f32 {
     spreads(curve, radii, peak, [floor])[0]
 }
 
-/// [`spread`] at several floors, in one scan from each end.
+/// [`spread`] at several floors, in one scan from each end: a higher floor is first reached
+/// no nearer the end than a lower one, so taking the floors in ascending order compares each
+/// sample once.
 pub fn spreads<const N: usize>(
     curve: &[f32],
     radii: &[f32],
     peak: f32,
     floors: [f32; N],
 ) -> [f32; N] {
-    // The radii ascend: the first and the last sample that reach a floor bound its span.
+    let n = curve.len().min(radii.len());
     let (mut lo, mut hi) = ([peak; N], [peak; N]);
-    let mut found = [false; N];
-    let mut left = N;
-    for (&c, &r) in curve.iter().zip(radii) {
-        for f in 0..N {
-            if !found[f] && c >= floors[f] {
-                found[f] = true;
-                lo[f] = r.min(peak);
-                left -= 1;
-            }
+    // A NaN floor is reached by no sample: its span stays 0.
+    let mut order: [usize; N] = std::array::from_fn(|f| f);
+    order.sort_unstable_by(|&a, &b| floors[a].total_cmp(&floors[b]));
+    let ascending = || order.iter().copied().filter(|&f| !floors[f].is_nan());
+    // False for a NaN sample, as for any sample below the floor.
+    let reaches = |c: f32, floor: f32| c >= floor;
+    let mut i = 0;
+    for f in ascending() {
+        while i < n && !reaches(curve[i], floors[f]) {
+            i += 1;
         }
-        if left == 0 {
+        if i == n {
             break;
         }
+        lo[f] = radii[i].min(peak);
     }
-    let (mut found, mut left) = ([false; N], N);
-    for (&c, &r) in curve.iter().zip(radii).rev() {
-        for f in 0..N {
-            if !found[f] && c >= floors[f] {
-                found[f] = true;
-                hi[f] = r.max(peak);
-                left -= 1;
-            }
+    let mut j = n;
+    for f in ascending() {
+        while j > 0 && !reaches(curve[j - 1], floors[f]) {
+            j -= 1;
         }
-        if left == 0 {
+        if j == 0 {
             break;
         }
+        hi[f] = radii[j - 1].max(peak);
     }
     std::array::from_fn(|f| hi[f] - lo[f])
 }
@@ -391,6 +403,114 @@ pub fn spreads<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The plain forms the fast [`k_maxima`] and [`spreads`] must equal: a branch per sample,
+    /// every floor checked at every sample.
+    fn k_maxima_plain(curve: &[f32], radii: &[f32], k: usize) -> Vec<(f32, f32)> {
+        let n = curve.len();
+        let step = if n > 1 { radii[1] - radii[0] } else { 0.0 };
+        let (lo, hi) = (radii[0], radii[n - 1]);
+        let mut all = Vec::new();
+        for i in 0..n {
+            let c = curve[i];
+            let is_max = match (i == 0, i == n - 1) {
+                (true, true) => true,
+                (true, false) => c > curve[1],
+                (false, true) => c > curve[n - 2],
+                _ => c > curve[i - 1] && c >= curve[i + 1],
+            };
+            if !is_max {
+                continue;
+            }
+            all.push(if i == 0 || i == n - 1 {
+                (radii[i], c)
+            } else {
+                let (l, r) = (curve[i - 1], curve[i + 1]);
+                let denom = l - 2.0 * c + r;
+                let (delta, value) = if denom < 0.0 {
+                    let d = (0.5 * (l - r) / denom).clamp(-0.5, 0.5);
+                    (d, c - 0.25 * (l - r) * d)
+                } else {
+                    (0.0, c)
+                };
+                ((radii[i] + delta * step).clamp(lo, hi), value)
+            });
+        }
+        all.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.total_cmp(&b.0)));
+        all.truncate(k);
+        if all.is_empty() {
+            let best = (1..n).fold(0, |b, i| if curve[i] > curve[b] { i } else { b });
+            all.push((radii[best], curve[best]));
+        }
+        while all.len() < k {
+            all.push(*all.last().unwrap());
+        }
+        all
+    }
+
+    fn spreads_plain<const N: usize>(
+        curve: &[f32],
+        radii: &[f32],
+        peak: f32,
+        floors: [f32; N],
+    ) -> [f32; N] {
+        std::array::from_fn(|f| {
+            let reach: Vec<f32> = curve
+                .iter()
+                .zip(radii)
+                .filter(|(&c, _)| c >= floors[f])
+                .map(|(_, &r)| r)
+                .collect();
+            match (reach.first(), reach.last()) {
+                (Some(&a), Some(&b)) => b.max(peak) - a.min(peak),
+                _ => 0.0,
+            }
+        })
+    }
+
+    #[test]
+    fn the_masked_scans_equal_the_plain_ones_on_wiggly_flat_and_nan_curves() {
+        let mut state = 12345u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as u32
+        };
+        let mut out = Vec::new();
+        for n in [1usize, 2, 3, 5, 56, 64, 65, 66, 130, 200] {
+            let radii: Vec<f32> = (0..n).map(|i| 0.5 + 0.1 * i as f32).collect();
+            for trial in 0..60 {
+                // Coarse levels give ties and plateaus; a few NaNs where the curve breaks.
+                let curve: Vec<f32> = (0..n)
+                    .map(|_| match next() % 40 {
+                        0 if trial % 3 == 0 => f32::NAN,
+                        v => (v % 7) as f32 * 0.5 - (next() % 3) as f32,
+                    })
+                    .collect();
+                for k in [1, 3, 5] {
+                    k_maxima(&curve, &radii, k, &mut out);
+                    let want = k_maxima_plain(&curve, &radii, k);
+                    let same = out.len() == want.len()
+                        && out.iter().zip(&want).all(|(a, b)| {
+                            a.0.to_bits() == b.0.to_bits() && a.1.to_bits() == b.1.to_bits()
+                        });
+                    assert!(same, "n {n}, k {k}: {out:?} against {want:?}");
+                }
+                let peak = out[0].0;
+                let best = out[0].1;
+                for floors in [
+                    [best - 2.0, best - 8.0, best - 32.0],
+                    [best - 0.5, best, best + 1.0],
+                    [f32::NAN, best - 1.0, -f32::NAN],
+                ] {
+                    let got = spreads(&curve, &radii, peak, floors);
+                    let want = spreads_plain(&curve, &radii, peak, floors);
+                    assert_eq!(got.map(f32::to_bits), want.map(f32::to_bits), "n {n}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn spread_spans_every_radius_above_the_floor() {
