@@ -79,8 +79,9 @@ pub struct EdgeConfig {
     pub matting_epsilon: f64,
     /// Weight λ of the sparse estimates in (L + λD) d = λ D ŝ.
     pub matting_lambda: f64,
-    /// Propagation solve: stop at ‖b − A d‖ ≤ tolerance · ‖b‖ (1e-2 keeps the maps within
-    /// thousandths of a pixel of a tight solve; docs/RESULTS.md).
+    /// Propagation solve: stop at ‖b − A d‖ ≤ tolerance · ‖b‖ (3e-2: a tenth fewer
+    /// iterations than 1e-2 at the same accuracy of the full method; 5e-2 leaves maps that one
+    /// iteration more or less moves by 0.1 px; DESIGN.md §4).
     pub solver_tolerance: f64,
     /// Propagation solve: iteration cap (reaching it is logged under DME_EDGE_DEBUG).
     pub solver_max_iterations: usize,
@@ -108,7 +109,7 @@ impl Default for EdgeConfig {
             tv_iterations: 100,
             matting_epsilon: 1e-7,
             matting_lambda: 1e-3,
-            solver_tolerance: 1e-2,
+            solver_tolerance: 3e-2,
             solver_max_iterations: 300,
             no_edge_radius: 3.25,
         }
