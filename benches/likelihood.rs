@@ -1,6 +1,7 @@
 //! Likelihood stage on a 360×360 crop of the bundled photograph (the paper's realistic size):
 //! `feature_k5` is what `dme estimate --timings` reports as `noise estimate` through
-//! `likelihood curves` for the RTF methods, `ml_2oris_k1` the same for `--method ml`.
+//! `likelihood maxima` for the RTF methods at one scale, `ml_2oris_k1` the same for
+//! `--method ml`; `feature_k5_every_pixel` computes every pixel's curve (`--curve-step 1`).
 
 // The binary's allocator (src/main.rs), so the figures are what `dme` runs.
 #[global_allocator]
@@ -37,6 +38,13 @@ fn likelihood(c: &mut Criterion) {
     });
     g.bench_function("feature_k5", |b| {
         let cfg = LikelihoodConfig::default();
+        b.iter(|| compute_feature(&img, &cfg, &mut Timings::default()).unwrap())
+    });
+    g.bench_function("feature_k5_every_pixel", |b| {
+        let cfg = LikelihoodConfig {
+            curve_step: 1,
+            ..Default::default()
+        };
         b.iter(|| compute_feature(&img, &cfg, &mut Timings::default()).unwrap())
     });
     g.finish();
