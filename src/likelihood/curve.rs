@@ -287,23 +287,8 @@ pub fn accumulate_subset_iterated<const FMA: bool>(
 pub fn k_maxima(curve: &[f32], radii: &[f32], k: usize, out: &mut Vec<(f32, f32)>) {
     out.clear();
     let n = curve.len();
-    let step = if n > 1 { radii[1] - radii[0] } else { 0.0 };
-    let (lo, hi) = (radii[0], radii[n - 1]);
     let mut consider = |i: usize| {
-        let c = curve[i];
-        let candidate = if i == 0 || i == n - 1 {
-            (radii[i], c)
-        } else {
-            let (l, r) = (curve[i - 1], curve[i + 1]);
-            let denom = l - 2.0 * c + r;
-            let (delta, value) = if denom < 0.0 {
-                let d = (0.5 * (l - r) / denom).clamp(-0.5, 0.5);
-                (d, c - 0.25 * (l - r) * d)
-            } else {
-                (0.0, c)
-            };
-            ((radii[i] + delta * step).clamp(lo, hi), value)
-        };
+        let candidate = refined_maximum(curve, radii, i);
         // Keep the K best so far, in the final order: what sorting all maxima and keeping
         // the first K gives, without the sort.
         let better =
@@ -351,6 +336,30 @@ pub fn k_maxima(curve: &[f32], radii: &[f32], k: usize, out: &mut Vec<(f32, f32)
     while out.len() < k {
         out.push(last);
     }
+}
+
+/// The maximum at sample `i` as (radius, log-likelihood): an end point as it is, an interior
+/// one refined by the parabola through it and its neighbours (offset within half a step),
+/// clamped to the grid's range.
+fn refined_maximum(curve: &[f32], radii: &[f32], i: usize) -> (f32, f32) {
+    let n = curve.len();
+    let c = curve[i];
+    if i == 0 || i == n - 1 {
+        return (radii[i], c);
+    }
+    let step = radii[1] - radii[0];
+    let (l, r) = (curve[i - 1], curve[i + 1]);
+    let denom = l - 2.0 * c + r;
+    let (delta, value) = if denom < 0.0 {
+        let d = (0.5 * (l - r) / denom).clamp(-0.5, 0.5);
+        (d, c - 0.25 * (l - r) * d)
+    } else {
+        (0.0, c)
+    };
+    (
+        (radii[i] + delta * step).clamp(radii[0], radii[n - 1]),
+        value,
+    )
 }
 
 /// The span, in px, of the radii whose curve value reaches `floor`, the radius `peak` included:
@@ -408,8 +417,6 @@ mod tests {
     /// every floor checked at every sample.
     fn k_maxima_plain(curve: &[f32], radii: &[f32], k: usize) -> Vec<(f32, f32)> {
         let n = curve.len();
-        let step = if n > 1 { radii[1] - radii[0] } else { 0.0 };
-        let (lo, hi) = (radii[0], radii[n - 1]);
         let mut all = Vec::new();
         for i in 0..n {
             let c = curve[i];
@@ -419,22 +426,9 @@ mod tests {
                 (false, true) => c > curve[n - 2],
                 _ => c > curve[i - 1] && c >= curve[i + 1],
             };
-            if !is_max {
-                continue;
+            if is_max {
+                all.push(refined_maximum(curve, radii, i));
             }
-            all.push(if i == 0 || i == n - 1 {
-                (radii[i], c)
-            } else {
-                let (l, r) = (curve[i - 1], curve[i + 1]);
-                let denom = l - 2.0 * c + r;
-                let (delta, value) = if denom < 0.0 {
-                    let d = (0.5 * (l - r) / denom).clamp(-0.5, 0.5);
-                    (d, c - 0.25 * (l - r) * d)
-                } else {
-                    (0.0, c)
-                };
-                ((radii[i] + delta * step).clamp(lo, hi), value)
-            });
         }
         all.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.total_cmp(&b.0)));
         all.truncate(k);
