@@ -651,7 +651,9 @@ impl RowFeature {
 }
 
 /// The curves of band-local row `r` at `columns`, handed to `sink` as (index into `columns`,
-/// curve). Runs the AVX2 kernels when the CPU has them.
+/// curve). Runs the AVX2 kernels when the CPU has them. Its own trampoline, not
+/// `crate::simd::dispatch`: through a closure the curve kernel ran about 6 % slower (single
+/// thread `ml`, back to back), the same bytes out.
 #[inline]
 fn row_curves(
     ctx: &CurveContext,
