@@ -141,10 +141,7 @@ pub fn solve<L: Lane, S: System<L>>(
         if flexible {
             r_prev.copy_from_slice(&r);
         }
-        for i in 0..n {
-            x[i] = x[i].add_scaled(alpha, p[i]);
-            r[i] = r[i].add_scaled(-alpha, q[i]);
-        }
+        step(x, &mut r, &p, &q, alpha);
         out.iterations += 1;
         rnorm = sys.dot(&r, &r).sqrt();
         if rnorm <= target {
@@ -158,13 +155,49 @@ pub fn solve<L: Lane, S: System<L>>(
             rz_new / rz
         };
         rz = rz_new;
-        for i in 0..n {
-            p[i] = z[i].add_scaled(beta, p[i]);
-        }
+        new_direction(&mut p, &z, beta);
     }
     out.relative_residual = rnorm / bnorm;
     out.converged = rnorm <= target;
     out
+}
+
+/// Elements per task of the vector updates: below twice it, one thread does the whole vector.
+const UPDATE_CHUNK: usize = 1 << 15;
+
+/// x += α p and r −= α q, element by element (in parallel for long vectors: each element on
+/// its own, so the result does not depend on the split).
+fn step<L: Lane>(x: &mut [L], r: &mut [L], p: &[L], q: &[L], alpha: f64) {
+    use rayon::prelude::*;
+    let run = |x: &mut [L], r: &mut [L], p: &[L], q: &[L]| {
+        for (((x, r), &p), &q) in x.iter_mut().zip(r.iter_mut()).zip(p).zip(q) {
+            *x = x.add_scaled(alpha, p);
+            *r = r.add_scaled(-alpha, q);
+        }
+    };
+    if x.len() < 2 * UPDATE_CHUNK {
+        return run(x, r, p, q);
+    }
+    x.par_chunks_mut(UPDATE_CHUNK)
+        .zip(r.par_chunks_mut(UPDATE_CHUNK))
+        .zip(p.par_chunks(UPDATE_CHUNK).zip(q.par_chunks(UPDATE_CHUNK)))
+        .for_each(|((x, r), (p, q))| run(x, r, p, q));
+}
+
+/// p = z + β p, element by element, as [`step`].
+fn new_direction<L: Lane>(p: &mut [L], z: &[L], beta: f64) {
+    use rayon::prelude::*;
+    let run = |p: &mut [L], z: &[L]| {
+        for (p, &z) in p.iter_mut().zip(z) {
+            *p = z.add_scaled(beta, *p);
+        }
+    };
+    if p.len() < 2 * UPDATE_CHUNK {
+        return run(p, z);
+    }
+    p.par_chunks_mut(UPDATE_CHUNK)
+        .zip(z.par_chunks(UPDATE_CHUNK))
+        .for_each(|(p, z)| run(p, z));
 }
 
 #[cfg(test)]

@@ -307,36 +307,55 @@ fn assemble_with<const M: usize>(
     }
 }
 
+/// Rows of `out` one task of [`System::apply`] computes: enough work to outweigh the task.
+const APPLY_BAND_ELEMENTS: usize = 1 << 14;
+
 impl System {
-    /// out = A x (the 25-point stencil for 5×5 connectivity).
+    /// out = A x (the 25-point stencil for 5×5 connectivity), in bands of rows in parallel.
+    ///
+    /// Every element gathers its terms (its diagonal, then per pairwise type its coupling as
+    /// the anchor p and as the partner q), so the bands are independent and each element's sum
+    /// is formed in the same order however the rows are split.
     pub fn apply(&self, x: &[f32], out: &mut [f32]) {
+        use rayon::prelude::*;
+        let w = self.width.max(1);
+        let band = APPLY_BAND_ELEMENTS.div_ceil(w) * w;
+        out.par_chunks_mut(band).enumerate().for_each(|(b, chunk)| {
+            let first_row = b * band / w;
+            for (i, row) in chunk.chunks_mut(w).enumerate() {
+                self.apply_row(x, first_row + i, row);
+            }
+        });
+    }
+
+    /// Row y of A x.
+    fn apply_row(&self, x: &[f32], y: usize, out: &mut [f32]) {
         let (w, h) = (self.width, self.height);
-        for ((o, &d), &xv) in out.iter_mut().zip(&self.diag).zip(x) {
+        let row = y * w;
+        for ((o, &d), &xv) in out.iter_mut().zip(&self.diag[row..row + w]).zip(&x[row..]) {
             *o = d * xv;
         }
         for (c, &(dx, dy)) in self.coupling.iter().zip(&self.offsets) {
             let (x0, x1, y0, y1) = anchor_range(dx, dy, w, h);
             let shift = dy as isize * w as isize + dx as isize;
-            for y in y0..y1 {
-                let p0 = y * w + x0;
-                let p1 = y * w + x1;
+            let len = x1 - x0;
+            // As the anchor p of the factor (p, p + offset): out[p] += c[p] x[q].
+            if (y0..y1).contains(&y) {
+                let p0 = row + x0;
                 let q0 = (p0 as isize + shift) as usize;
-                let cr = &c[p0..p1];
-                // gather: out[p] += c[p] x[q]
-                {
-                    let xq = &x[q0..q0 + (p1 - p0)];
-                    let op = &mut out[p0..p1];
-                    for i in 0..cr.len() {
-                        op[i] += cr[i] * xq[i];
-                    }
+                let (cr, xq) = (&c[p0..p0 + len], &x[q0..q0 + len]);
+                for ((o, &cv), &xv) in out[x0..x1].iter_mut().zip(cr).zip(xq) {
+                    *o += cv * xv;
                 }
-                // scatter: out[q] += c[p] x[p]
-                {
-                    let xp = &x[p0..p1];
-                    let oq = &mut out[q0..q0 + (p1 - p0)];
-                    for i in 0..cr.len() {
-                        oq[i] += cr[i] * xp[i];
-                    }
+            }
+            // As the partner q of the anchor p = q − offset: out[q] += c[p] x[p].
+            let ya = y as isize - dy as isize;
+            if ya >= y0 as isize && ya < y1 as isize {
+                let qx0 = (x0 as isize + dx as isize) as usize;
+                let p0 = (row as isize + qx0 as isize - shift) as usize;
+                let (cr, xp) = (&c[p0..p0 + len], &x[p0..p0 + len]);
+                for ((o, &cv), &xv) in out[qx0..qx0 + len].iter_mut().zip(cr).zip(xp) {
+                    *o += cv * xv;
                 }
             }
         }

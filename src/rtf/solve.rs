@@ -38,9 +38,15 @@ impl crate::cg::System<f32> for Jacobi<'_> {
         self.sys.apply(x, out);
     }
     fn precondition(&mut self, r: &[f32], z: &mut [f32]) {
-        for ((zi, &ri), &m) in z.iter_mut().zip(r).zip(&self.inv_diag) {
-            *zi = ri * m;
-        }
+        use rayon::prelude::*;
+        const CHUNK: usize = 1 << 15;
+        z.par_chunks_mut(CHUNK)
+            .zip(r.par_chunks(CHUNK).zip(self.inv_diag.par_chunks(CHUNK)))
+            .for_each(|(z, (r, m))| {
+                for ((zi, &ri), &mi) in z.iter_mut().zip(r).zip(m) {
+                    *zi = ri * mi;
+                }
+            });
     }
     fn dot(&self, a: &[f32], b: &[f32]) -> f64 {
         dot(a, b)
