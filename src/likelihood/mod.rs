@@ -394,23 +394,17 @@ pub fn compute_feature_banded(
             let mut columns = jobs
                 .par_iter()
                 .map(|&(si, j)| {
-                    let full = responses::horizontal_column_dispatch(
+                    // The vertical passes only run at the lattice's columns.
+                    let columns = (step > 1).then_some((&lattice_columns[..], step));
+                    responses::horizontal_column_dispatch(
                         &grads[si],
                         &plans[si].col_taps[j],
                         bank.half,
                         y0,
                         pass_end,
+                        columns,
                         use_fma,
-                    );
-                    if step == 1 {
-                        full
-                    } else {
-                        // The vertical passes only run at the lattice's columns.
-                        (
-                            keep_columns(&full.0, w, &lattice_columns),
-                            keep_columns(&full.1, w, &lattice_columns),
-                        )
-                    }
+                    )
                 })
                 .collect::<Vec<_>>()
                 .into_iter();
@@ -557,13 +551,6 @@ fn lattice_positions(n: usize, step: usize) -> Vec<usize> {
         at.push(n - 1);
     }
     at
-}
-
-/// The values of a band of rows `w` wide at `columns` only.
-fn keep_columns(band: &[f32], w: usize, columns: &[usize]) -> Vec<f32> {
-    band.chunks_exact(w)
-        .flat_map(|row| columns.iter().map(move |&x| row[x]))
-        .collect()
 }
 
 /// Per pixel along a side, the lattice position at or before it and its weight on the next.

@@ -88,15 +88,34 @@ pub struct BandPass {
     pub im: Vec<Vec<f32>>,
 }
 
-/// [`horizontal_column`], compiled for AVX2 + FMA when `fma` (detected by the caller).
+/// [`horizontal_column`] (every column when `columns` is `None`) or
+/// [`horizontal_column_at`] (those columns only), compiled for AVX2 + FMA when `fma`
+/// (detected by the caller). A trampoline of its own rather than [`crate::simd::dispatch`]:
+/// through the shared one's closure the pass at the lattice's columns took 49 ms instead of
+/// 36 ms (one thread, 360², docs/RESULTS.md §4.2), the maps byte for byte the same.
 pub fn horizontal_column_dispatch(
     grad: &Plane,
     taps: &(Vec<f32>, Vec<f32>),
     half: usize,
     y0: usize,
     y1: usize,
+    columns: Option<(&[usize], usize)>,
     fma: bool,
 ) -> (Vec<f32>, Vec<f32>) {
+    #[inline(always)]
+    fn run(
+        grad: &Plane,
+        taps: &(Vec<f32>, Vec<f32>),
+        half: usize,
+        y0: usize,
+        y1: usize,
+        columns: Option<(&[usize], usize)>,
+    ) -> (Vec<f32>, Vec<f32>) {
+        match columns {
+            None => horizontal_column(grad, taps, half, y0, y1),
+            Some((columns, step)) => horizontal_column_at(grad, taps, half, y0, y1, columns, step),
+        }
+    }
     #[cfg(target_arch = "x86_64")]
     if fma {
         #[target_feature(enable = "avx2,fma")]
@@ -106,18 +125,28 @@ pub fn horizontal_column_dispatch(
             half: usize,
             y0: usize,
             y1: usize,
+            columns: Option<(&[usize], usize)>,
         ) -> (Vec<f32>, Vec<f32>) {
-            horizontal_column(grad, taps, half, y0, y1)
+            run(grad, taps, half, y0, y1, columns)
         }
         // SAFETY: the caller detected AVX2 and FMA.
-        return unsafe { fast(grad, taps, half, y0, y1) };
+        return unsafe { fast(grad, taps, half, y0, y1, columns) };
     }
     let _ = fma;
-    horizontal_column(grad, taps, half, y0, y1)
+    run(grad, taps, half, y0, y1, columns)
 }
 
 /// Columns per register block of the filter passes.
 const BLOCK: usize = 16;
+
+/// One tap of a block of columns' complex sums: s += g · src, column by column.
+#[inline(always)]
+fn add_tap(sre: &mut [f32; BLOCK], sim: &mut [f32; BLOCK], gr: f32, gi: f32, src: &[f32; BLOCK]) {
+    for k in 0..BLOCK {
+        sre[k] += gr * src[k];
+        sim[k] += gi * src[k];
+    }
+}
 
 /// Horizontal pass of `grad` for output rows `[y0, y1)` with the column taps of `plan`, one
 /// distinct a2 after another (each is [`horizontal_column`]; they are independent, and the
@@ -175,13 +204,10 @@ pub fn horizontal_column(
             let (mut sre, mut sim) = ([0f32; BLOCK], [0f32; BLOCK]);
             for t in 0..n_taps {
                 let (gr, gi) = (tr[t], ti[t]);
-                let src: &[f32; BLOCK] = padded[2 * half - t + c0..][..BLOCK]
+                let src = padded[2 * half - t + c0..][..BLOCK]
                     .try_into()
                     .expect("a block");
-                for k in 0..BLOCK {
-                    sre[k] += gr * src[k];
-                    sim[k] += gi * src[k];
-                }
+                add_tap(&mut sre, &mut sim, gr, gi, src);
             }
             out_re[c0..c0 + BLOCK].copy_from_slice(&sre);
             out_im[c0..c0 + BLOCK].copy_from_slice(&sim);
@@ -195,6 +221,77 @@ pub fn horizontal_column(
                 *o_re += gr * s;
                 *o_im += gi * s;
             }
+        }
+    }
+    (re, im)
+}
+
+/// [`horizontal_column`] at `columns` only (rows `columns.len()` wide): the curve lattice's
+/// columns, `0, step, 2·step, …` and then any others. Each output is the same sum, tap by tap
+/// in the same order, as the full pass forms at its column, so the values are bit for bit
+/// those of the full pass. The regular columns read the mirrored row split into its `step`
+/// phases, so a block of them loads consecutive values per tap.
+#[inline(always)]
+pub fn horizontal_column_at(
+    grad: &Plane,
+    taps: &(Vec<f32>, Vec<f32>),
+    half: usize,
+    y0: usize,
+    y1: usize,
+    columns: &[usize],
+    step: usize,
+) -> (Vec<f32>, Vec<f32>) {
+    let (w, step) = (grad.width, step.max(1));
+    let m = columns.len();
+    let rows = y1 - y0 + 2 * half;
+    let n_taps = 2 * half + 1;
+    let (tr, ti) = taps;
+    // Columns 0, step, 2·step, …: the phase of tap t is (2h − t) mod step.
+    let regular = columns
+        .iter()
+        .enumerate()
+        .take_while(|&(j, &c)| c == j * step)
+        .count();
+    let mut re = vec![0f32; rows * m];
+    let mut im = vec![0f32; rows * m];
+    let padded_len = w + 2 * half;
+    let phase_len = padded_len.div_ceil(step);
+    let mut padded = vec![0f32; padded_len];
+    let mut phases = vec![0f32; step * phase_len];
+    for r in 0..rows {
+        let src_row = mirror_index(y0 as isize - half as isize + r as isize, grad.height);
+        let src = grad.row(src_row);
+        for (c, v) in padded.iter_mut().enumerate() {
+            *v = src[mirror_index(c as isize - half as isize, w)];
+        }
+        for (i, &v) in padded.iter().enumerate() {
+            phases[(i % step) * phase_len + i / step] = v;
+        }
+        let out_re = &mut re[r * m..(r + 1) * m];
+        let out_im = &mut im[r * m..(r + 1) * m];
+        let mut j0 = 0;
+        while j0 + BLOCK <= regular {
+            let (mut sre, mut sim) = ([0f32; BLOCK], [0f32; BLOCK]);
+            for t in 0..n_taps {
+                let (gr, gi) = (tr[t], ti[t]);
+                let lag = 2 * half - t;
+                let start = (lag % step) * phase_len + j0 + lag / step;
+                let src = phases[start..][..BLOCK].try_into().expect("a block");
+                add_tap(&mut sre, &mut sim, gr, gi, src);
+            }
+            out_re[j0..j0 + BLOCK].copy_from_slice(&sre);
+            out_im[j0..j0 + BLOCK].copy_from_slice(&sim);
+            j0 += BLOCK;
+        }
+        for (j, &c) in columns.iter().enumerate().skip(j0) {
+            let (mut sre, mut sim) = (0f32, 0f32);
+            for t in 0..n_taps {
+                let v = padded[c + 2 * half - t];
+                sre += tr[t] * v;
+                sim += ti[t] * v;
+            }
+            out_re[j] = sre;
+            out_im[j] = sim;
         }
     }
     (re, im)
@@ -326,6 +423,39 @@ pub fn fmadd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
 mod tests {
     use super::super::{Diagonals, Orientations};
     use super::*;
+
+    #[test]
+    fn the_pass_at_lattice_columns_is_the_full_pass_there_bit_for_bit() {
+        let bank = GaborBank::new(41, Orientations::Two, Diagonals::Both);
+        let plan = SubsetPlan::new(&bank, &bank.subsets[0]);
+        let half = bank.half;
+        // Widths below, at and past a block, and not a multiple of any step; the band's rows
+        // reach past both image borders (mirrored).
+        for &w in &[3usize, 16, 37, 70] {
+            let img = Plane::from_fn(w, 29, |x, y| {
+                ((x * 13 + y * 7) % 17) as f32 / 17.0 + 0.003 * (x * y) as f32
+            });
+            let grad = gradient(&img, bank.subsets[0].gradient);
+            for step in 1..=4 {
+                let mut columns: Vec<usize> = (0..w).step_by(step).collect();
+                if columns.last() != Some(&(w - 1)) {
+                    columns.push(w - 1);
+                }
+                for taps in &plan.col_taps {
+                    let (re, im) = horizontal_column(&grad, taps, half, 3, 20);
+                    let (sre, sim) = horizontal_column_at(&grad, taps, half, 3, 20, &columns, step);
+                    let keep = |band: &[f32]| -> Vec<u32> {
+                        band.chunks_exact(w)
+                            .flat_map(|row| columns.iter().map(move |&x| row[x].to_bits()))
+                            .collect()
+                    };
+                    let bits = |v: &[f32]| -> Vec<u32> { v.iter().map(|x| x.to_bits()).collect() };
+                    assert_eq!(bits(&sre), keep(&re), "re, width {w}, step {step}");
+                    assert_eq!(bits(&sim), keep(&im), "im, width {w}, step {step}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn separable_equals_direct_2d() {
