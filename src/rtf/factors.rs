@@ -571,4 +571,58 @@ mod tests {
             );
         }
     }
+
+    #[test]
+    fn the_product_and_the_solve_are_the_same_bits_on_one_thread_or_four() {
+        // Large enough for several bands of rows and parallel CG updates.
+        let layout = FactorLayout::new(5, 1);
+        let (w, h) = (301, 230);
+        let n = w * h;
+        let maps = vec![Plane::from_fn(w, h, |x, y| {
+            ((x * 3 + y * 5) % 13) as f32 * 0.3
+        })];
+        let leaves: Vec<Vec<u32>> = (0..layout.types())
+            .map(|t| (0..n).map(|p| ((p * (t + 2)) % 5 < 2) as u32).collect())
+            .collect();
+        let params: Vec<Vec<f32>> = (0..layout.types())
+            .map(|t| {
+                (0..2)
+                    .flat_map(|leaf| {
+                        let mut p: Vec<f32> = (0..layout.param_dim(t))
+                            .map(|i| 0.1 * (i + t + 3 * leaf) as f32)
+                            .collect();
+                        project_leaf(&mut p, t == 0, 1e-3, 1e3);
+                        p
+                    })
+                    .collect()
+            })
+            .collect();
+        let inputs = FactorInputs {
+            width: w,
+            height: h,
+            basis_maps: &maps,
+            leaves: &leaves,
+        };
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let sys = assemble(&layout, &inputs, &params);
+                let x: Vec<f32> = (0..n).map(|i| ((i * 7) % 5) as f32 - 2.0).collect();
+                let mut ax = vec![0.0; n];
+                sys.apply(&x, &mut ax);
+                let mut solution = vec![0.0; n];
+                let stats = crate::rtf::solve::pcg(&sys, &sys.rhs, &mut solution, 1e-6, 500);
+                assert!(stats.iterations > 1 && stats.relative_residual <= 1e-6);
+                let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                (bits(&ax), bits(&solution))
+            })
+        };
+        assert!(
+            run(1) == run(4),
+            "the stencil product or the solve depends on the threads"
+        );
+    }
 }
