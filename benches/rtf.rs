@@ -1,7 +1,9 @@
 //! RTF inference on a 360×360 image: the shipped models on the inputs of the 360×360 crop of
 //! the bundled photograph (what `dme estimate --timings` reports as `rtf`), and a model of the
 //! `default` preset's shape (3 stages, 5×5 connectivity, full-depth (10) trees, feature
-//! basis) on random inputs.
+//! basis) on random inputs. Training's two costs per round, on eight random 240×240 images
+//! (the size of `dme synth` crops): one evaluation of the objective and its gradient (what
+//! each L-BFGS step pays), and the split search of every factor type.
 
 // The binary's allocator (src/main.rs), so the figures are what `dme` runs.
 #[global_allocator]
@@ -9,6 +11,8 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use dme::internals::rtf::factors::{project_leaf, FactorLayout};
+use dme::internals::rtf::objective::{evaluate, ImageState};
+use dme::internals::rtf::split::{best_splits, SplitSettings};
 use dme::internals::rtf::{data, BaseInputs, Model, Preset, SplitTest, Stage, Tree};
 use dme::Plane;
 
@@ -65,7 +69,11 @@ fn random_model(depth: usize) -> Model {
 }
 
 fn inputs(size: usize) -> BaseInputs {
-    let mut s = 3u64;
+    inputs_seeded(size, 3)
+}
+
+fn inputs_seeded(size: usize, seed: u64) -> BaseInputs {
+    let mut s = seed;
     let k = 5;
     let mut plane = |lo: f32, span: f32| Plane::from_fn(size, size, |_, _| lo + span * lcg(&mut s));
     BaseInputs {
@@ -121,5 +129,78 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench);
+/// Eight random 240×240 training images with the leaves of `trees` and μ, λ of one
+/// evaluation stored (the split search reads them).
+fn training_images(model: &Model, layout: &FactorLayout) -> Vec<ImageState> {
+    let cfg = &model.config;
+    let trees = &model.stages[0].trees;
+    let mut images: Vec<ImageState> = (0..8)
+        .map(|i| {
+            let base = inputs_seeded(240, 11 + i);
+            let truth: Vec<f32> = base.radii[0].data.iter().map(|r| 0.8 * r + 0.4).collect();
+            ImageState::new(data::stage_inputs(&base, None, cfg), truth, trees)
+        })
+        .collect();
+    let params: Vec<Vec<f32>> = trees.iter().map(|t| t.params.clone()).collect();
+    evaluate(
+        &mut images,
+        layout,
+        &params,
+        cfg.train.cg_tolerance,
+        cfg.cg_max_iterations,
+        true,
+    );
+    images
+}
+
+fn bench_training(c: &mut Criterion) {
+    let mut g = c.benchmark_group("training");
+    g.sample_size(10);
+    // The objective at the last round's depth. CG starts at its own solution (as the later
+    // steps of a round nearly do): the figure is the assembly, the gradient and the checks.
+    let deep = random_model(9);
+    let cfg = &deep.config;
+    let layout = FactorLayout::new(cfg.connectivity, data::basis_map_count(cfg, 0));
+    let mut images = training_images(&deep, &layout);
+    let params: Vec<Vec<f32>> = deep.stages[0]
+        .trees
+        .iter()
+        .map(|t| t.params.clone())
+        .collect();
+    let (tol, maxit) = (cfg.train.cg_tolerance, cfg.cg_max_iterations);
+    g.bench_function("objective and gradient (8 × 240², depth-9 trees)", |b| {
+        b.iter(|| evaluate(&mut images, &layout, &params, tol, maxit, true).loss)
+    });
+    // The split search of a middle round: 16 leaves per type, about 860 sampled factors each
+    // (the shipped recipe's deepest round has some 1400 per leaf).
+    let middle = random_model(4);
+    let images = training_images(&middle, &layout);
+    let trees = &middle.stages[0].trees;
+    let t = &cfg.train;
+    let settings = SplitSettings {
+        seed: 5,
+        candidates: t.candidates,
+        thresholds: t.thresholds,
+        min_samples_unary: t.min_samples_unary,
+        min_samples_pairwise: t.min_samples_pairwise,
+        sample_rate: t.split_sample_rate,
+        samples_per_leaf: t.split_samples_per_leaf,
+        lambda_min: cfg.lambda_min,
+        lambda_max: cfg.lambda_max,
+        channels: images[0].inputs.channels.len(),
+    };
+    g.bench_function(
+        "split search, every factor type (8 × 240², depth-4 trees)",
+        |b| {
+            b.iter(|| {
+                (0..layout.types())
+                    .map(|k| best_splits(&images, &layout, k, &trees[k], &settings).len())
+                    .sum::<usize>()
+            })
+        },
+    );
+    g.finish();
+}
+
+criterion_group!(benches, bench, bench_training);
 criterion_main!(benches);
