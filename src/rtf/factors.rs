@@ -510,6 +510,24 @@ mod tests {
         assert!((a2 - 0.3).abs() < 1e-6 && (c2 - 0.1).abs() < 1e-6 && (e2 - 0.7).abs() < 1e-6);
     }
 
+    /// Per type, `leaves` leaves of parameters 0.1·(i + t + 3·leaf), projected to valid
+    /// eigenvalues.
+    fn projected_params(layout: &FactorLayout, leaves: usize) -> Vec<Vec<f32>> {
+        (0..layout.types())
+            .map(|t| {
+                (0..leaves)
+                    .flat_map(|leaf| {
+                        let mut p: Vec<f32> = (0..layout.param_dim(t))
+                            .map(|i| 0.1 * (i + t + 3 * leaf) as f32)
+                            .collect();
+                        project_leaf(&mut p, t == 0, 1e-3, 1e3);
+                        p
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
     #[test]
     fn stencil_matches_dense_quadratic_form() {
         // A x computed by the stencil equals the gradient of Σ ½ x_Fᵀ Q x_F.
@@ -518,15 +536,7 @@ mod tests {
         let n = w * h;
         let maps = vec![Plane::from_fn(w, h, |x, y| (x * 3 + y) as f32 * 0.1)];
         let leaves: Vec<Vec<u32>> = (0..layout.types()).map(|_| vec![0; n]).collect();
-        let params: Vec<Vec<f32>> = (0..layout.types())
-            .map(|t| {
-                let mut p: Vec<f32> = (0..layout.param_dim(t))
-                    .map(|i| 0.1 * (i + t) as f32)
-                    .collect();
-                project_leaf(&mut p, t == 0, 1e-3, 1e3);
-                p
-            })
-            .collect();
+        let params = projected_params(&layout, 1);
         let inputs = FactorInputs {
             width: w,
             height: h,
@@ -584,19 +594,7 @@ mod tests {
         let leaves: Vec<Vec<u32>> = (0..layout.types())
             .map(|t| (0..n).map(|p| ((p * (t + 2)) % 5 < 2) as u32).collect())
             .collect();
-        let params: Vec<Vec<f32>> = (0..layout.types())
-            .map(|t| {
-                (0..2)
-                    .flat_map(|leaf| {
-                        let mut p: Vec<f32> = (0..layout.param_dim(t))
-                            .map(|i| 0.1 * (i + t + 3 * leaf) as f32)
-                            .collect();
-                        project_leaf(&mut p, t == 0, 1e-3, 1e3);
-                        p
-                    })
-                    .collect()
-            })
-            .collect();
+        let params = projected_params(&layout, 2);
         let inputs = FactorInputs {
             width: w,
             height: h,
