@@ -80,7 +80,7 @@ pub use likelihood::{Diagonals, LikelihoodConfig, NoiseModel, Orientations};
 pub use map::DefocusMap;
 pub use pipeline::{estimate, estimate_with_confidence, Estimate, EstimateOptions, Method};
 pub use plane::Plane;
-pub use pyramid::{LevelReport, PyramidOptions};
+pub use pyramid::{EdgeGrid, LevelReport, PyramidOptions};
 pub use rtf::{BasisKind, ChannelConfig, Model, Preset, RtfConfig, TrainConfig};
 pub use timings::Timings;
 

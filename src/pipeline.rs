@@ -241,6 +241,29 @@ fn estimate_level(
     needed: Option<&Plane>,
     timings: &mut Timings,
 ) -> Result<Planes> {
+    // The edge propagation's grid for this level's size.
+    let grid = options.pyramid.edge_grid;
+    let halvings =
+        |cfg: &crate::edge::EdgeConfig| grid.halvings(image.len(), cfg.propagation_halvings);
+    let level_options;
+    let options = if halvings(&options.edge) == options.edge.propagation_halvings {
+        options
+    } else {
+        let mut o = options.clone();
+        o.edge.propagation_halvings = halvings(&options.edge);
+        level_options = o;
+        &level_options
+    };
+    let level_model;
+    let model = match model {
+        Some(m) if halvings(&m.config.edge) != m.config.edge.propagation_halvings => {
+            let mut m = m.clone();
+            m.config.edge.propagation_halvings = halvings(&m.config.edge);
+            level_model = m;
+            Some(&level_model)
+        }
+        other => other,
+    };
     let tiled =
         image.len() > tiling::TILE_ABOVE_PIXELS && !matches!(method, Method::Ml | Method::Ml1);
     let advance = |pixels: usize| {

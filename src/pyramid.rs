@@ -49,6 +49,51 @@ pub struct PyramidOptions {
     pub max_radius: f32,
     /// Largest working size in pixels (`None`: the photograph's own).
     pub work_pixels: Option<u64>,
+    /// The grid each level's edge propagation is solved on.
+    pub edge_grid: EdgeGrid,
+}
+
+/// The grid the edge bases' propagation is solved on, per level (docs/DESIGN.md §4).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum EdgeGrid {
+    /// The halved grid for levels of more than [`HALVED_EDGE_GRID_ABOVE_PIXELS`], where the
+    /// propagation is the largest cost; smaller levels as the model says.
+    #[default]
+    Auto,
+    /// The level's own grid at every level.
+    Full,
+    /// The halved grid at every level.
+    Halved,
+}
+
+/// Levels larger than this solve their edge propagation on the halved grid under
+/// [`EdgeGrid::Auto`]: the size above which a level is also tiled.
+pub const HALVED_EDGE_GRID_ABOVE_PIXELS: usize = crate::tiling::TILE_ABOVE_PIXELS;
+
+impl std::str::FromStr for EdgeGrid {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "auto" => Ok(EdgeGrid::Auto),
+            "full" => Ok(EdgeGrid::Full),
+            "halved" => Ok(EdgeGrid::Halved),
+            other => Err(format!(
+                "unknown edge grid '{other}' (auto, full or halved)"
+            )),
+        }
+    }
+}
+
+impl EdgeGrid {
+    /// The propagation halvings for a level of `pixels`, `configured` being the model's own.
+    pub fn halvings(self, pixels: usize, configured: usize) -> usize {
+        match self {
+            EdgeGrid::Auto if pixels > HALVED_EDGE_GRID_ABOVE_PIXELS => configured.max(1),
+            EdgeGrid::Auto => configured,
+            EdgeGrid::Full => 0,
+            EdgeGrid::Halved => configured.max(1),
+        }
+    }
 }
 
 /// `--max-radius` by default: four coarse levels where the photograph allows them (2048 px a
@@ -62,6 +107,7 @@ impl Default for PyramidOptions {
         PyramidOptions {
             max_radius: DEFAULT_MAX_RADIUS,
             work_pixels: None,
+            edge_grid: EdgeGrid::Auto,
         }
     }
 }
@@ -216,6 +262,27 @@ fn box_blur(p: &Plane, r: usize) -> Plane {
 /// He et al.'s guided filter of `src` by `guide` (same size): the output is locally an affine
 /// function of the guide, so it takes the guide's edges.
 pub fn guided_filter(guide: &Plane, src: &Plane, r: usize, eps: f32) -> Plane {
+    let (a, b) = guided_coefficients(guide, src, r, eps);
+    affine_of(&a, &b, guide)
+}
+
+/// `src`, solved on `coarse_guide`'s grid, brought to `fine_guide`'s (He and Sun's fast guided
+/// filter): the guided filter's coefficients are fitted on the coarse grid, resampled
+/// bilinearly and applied to the fine guide, so the result follows the fine guide's edges.
+pub fn guided_upsample(
+    coarse_guide: &Plane,
+    src: &Plane,
+    fine_guide: &Plane,
+    r: usize,
+    eps: f32,
+) -> Plane {
+    let (a, b) = guided_coefficients(coarse_guide, src, r, eps);
+    let (w, h) = (fine_guide.width, fine_guide.height);
+    affine_of(&resample(&a, w, h), &resample(&b, w, h), fine_guide)
+}
+
+/// Box means over (2r + 1)² windows of the guided filter's a and b: src ≈ a·guide + b.
+fn guided_coefficients(guide: &Plane, src: &Plane, r: usize, eps: f32) -> (Plane, Plane) {
     let mean_i = box_blur(guide, r);
     let mean_p = box_blur(src, r);
     let ip = Plane::from_vec(
@@ -240,12 +307,18 @@ pub fn guided_filter(guide: &Plane, src: &Plane, r: usize, eps: f32) -> Plane {
         a.data[k] = cov / (var + eps);
         b.data[k] = mean_p.data[k] - a.data[k] * mean_i.data[k];
     }
-    let (ma, mb) = (box_blur(&a, r), box_blur(&b, r));
+    (box_blur(&a, r), box_blur(&b, r))
+}
+
+fn affine_of(a: &Plane, b: &Plane, guide: &Plane) -> Plane {
     Plane::from_vec(
         guide.width,
         guide.height,
-        (0..n)
-            .map(|k| ma.data[k] * guide.data[k] + mb.data[k])
+        guide
+            .data
+            .iter()
+            .zip(a.data.iter().zip(&b.data))
+            .map(|(g, (a, b))| a * g + b)
             .collect(),
     )
 }
@@ -443,6 +516,7 @@ mod tests {
             let options = PyramidOptions {
                 max_radius: 48.0,
                 work_pixels: work,
+                ..PyramidOptions::default()
             };
             let image = Plane::new(w, h);
             let mut level = match work {
@@ -513,6 +587,7 @@ mod tests {
         let options = PyramidOptions {
             max_radius: 6.0,
             work_pixels: Some(150 * 100),
+            ..PyramidOptions::default()
         };
         let map = estimate_pyramid_simple(&image, &options, |level, _, _| {
             assert_eq!((level.width, level.height), (150, 100));
@@ -534,5 +609,26 @@ mod tests {
         let soft = Plane::from_fn(64, 64, |x, _| 1.0 + (x as f32 - 28.0).clamp(0.0, 8.0) / 8.0);
         let out = guided_filter(&guide, &soft, 4, 1e-4);
         assert!(out.get(30, 10) < out.get(34, 10));
+    }
+
+    #[test]
+    fn guided_upsampling_keeps_a_constant_and_puts_a_step_where_the_fine_guide_has_it() {
+        // The step at x = 33 falls inside a 2×2 block of the halved guide (columns 32, 33).
+        let fine = Plane::from_fn(66, 40, |x, _| if x < 33 { 0.2 } else { 0.8 });
+        let coarse = downscale_half(&fine);
+        let flat = Plane::filled(coarse.width, coarse.height, 2.5);
+        let out = guided_upsample(&coarse, &flat, &fine, 1, 1e-4);
+        assert_eq!((out.width, out.height), (66, 40));
+        assert!(out.data.iter().all(|v| (v - 2.5).abs() < 1e-4));
+        // A map that is 1 on the dark side and 3 on the bright side, blurred across the
+        // mixed block on the halved grid, comes back sharp at the fine guide's edge.
+        let src = Plane::from_fn(coarse.width, coarse.height, |x, _| {
+            1.0 + 2.0 * (coarse.get(x, 0) - 0.2) / 0.6
+        });
+        let out = guided_upsample(&coarse, &src, &fine, 1, 1e-4);
+        for y in [0, 20, 39] {
+            assert!((out.get(32, y) - 1.0).abs() < 0.02, "{}", out.get(32, y));
+            assert!((out.get(33, y) - 3.0).abs() < 0.02, "{}", out.get(33, y));
+        }
     }
 }

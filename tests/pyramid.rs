@@ -89,3 +89,47 @@ fn a_24_megapixel_photograph_stays_within_the_memory_bound() {
     .unwrap();
     assert!(map.data.iter().all(|r| r.is_finite() && *r >= 0.5));
 }
+
+#[test]
+fn the_edge_propagation_is_solved_halved_on_levels_above_the_tiling_size_only() {
+    use dme::internals::pyramid::{EdgeGrid, HALVED_EDGE_GRID_ABOVE_PIXELS};
+    let map = |image: &Plane, edge_grid: EdgeGrid| {
+        let options = EstimateOptions {
+            pyramid: PyramidOptions {
+                max_radius: 6.0,
+                edge_grid,
+                ..PyramidOptions::default()
+            },
+            ..EstimateOptions::default()
+        };
+        dme::estimate(
+            image,
+            Method::ZhuoSim,
+            &options,
+            None,
+            &mut Timings::default(),
+        )
+        .unwrap()
+        .radii()
+        .clone()
+    };
+    // Just above the size where levels are tiled and, by default, halved.
+    let side = (HALVED_EDGE_GRID_ABOVE_PIXELS as f64).sqrt() as usize;
+    let large = scene(side + 4, 3);
+    assert!(large.len() > HALVED_EDGE_GRID_ABOVE_PIXELS);
+    let small = large.crop(0, 0, 240, 200);
+    for (image, halved_by_default) in [(&small, false), (&large, true)] {
+        let (auto, full, halved) = (
+            map(image, EdgeGrid::Auto),
+            map(image, EdgeGrid::Full),
+            map(image, EdgeGrid::Halved),
+        );
+        let (same, other) = if halved_by_default {
+            (&halved, &full)
+        } else {
+            (&full, &halved)
+        };
+        assert_eq!(&auto, same, "{}×{}", image.width, image.height);
+        assert_ne!(&auto, other, "{}×{}", image.width, image.height);
+    }
+}

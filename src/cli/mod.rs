@@ -243,6 +243,10 @@ pub struct PyramidArgs {
     /// its map brought back to full size, following the photograph's edges.
     #[arg(long, value_name = "MP", value_parser = parse_work_size)]
     work_size: Option<f64>,
+    /// Grid of the edge maps' propagation: auto (halved on levels over 1.3 MP, where it is the
+    /// largest cost), full (every level's own) or halved (every level's halved).
+    #[arg(long, value_name = "GRID", default_value = "auto")]
+    edge_grid: dme::internals::pyramid::EdgeGrid,
 }
 
 fn parse_max_radius(s: &str) -> Result<f32, String> {
@@ -269,6 +273,7 @@ impl PyramidArgs {
         dme::internals::pyramid::PyramidOptions {
             max_radius: self.max_radius,
             work_pixels: self.work_size.map(|mp| (mp * 1e6) as u64),
+            edge_grid: self.edge_grid,
         }
     }
 }

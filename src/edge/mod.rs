@@ -85,6 +85,10 @@ pub struct EdgeConfig {
     pub solver_tolerance: f64,
     /// Propagation solve: iteration cap (reaching it is logged under DME_EDGE_DEBUG).
     pub solver_max_iterations: usize,
+    /// Propagation grid: the solve runs on the image halved this many times (2×2 means of
+    /// the guide and of the known estimates), and its map returns to the image's grid by a
+    /// guided upsampling; 0 solves on the image's own grid (DESIGN.md §4).
+    pub propagation_halvings: usize,
     /// Radius of the whole map when no edge estimate exists (e.g. a constant image): the
     /// middle of [0.5, 6], the guess of least worst-case error.
     pub no_edge_radius: f64,
@@ -111,6 +115,7 @@ impl Default for EdgeConfig {
             matting_lambda: 1e-3,
             solver_tolerance: 3e-2,
             solver_max_iterations: 300,
+            propagation_halvings: 0,
             no_edge_radius: 3.25,
         }
     }
@@ -184,45 +189,129 @@ pub fn sigma_map_to_radius(sigma: &Plane) -> Plane {
     sigma.map(|s| sigma_to_radius(s as f64) as f32)
 }
 
-fn propagate(system: &MattingSystem, sparse: &SparseMap, cfg: &EdgeConfig) -> Plane {
-    let (sigma, _stats) = system.propagate(sparse, &cfg.propagation(), cfg.no_edge_sigma());
-    sigma_map_to_radius(&sigma)
+/// Guided upsampling of a map solved on the halved grid: window radius (on that grid) and
+/// regulariser on [0, 1] guides.
+const UPSAMPLE_RADIUS: usize = 1;
+const UPSAMPLE_EPSILON: f32 = 1e-4;
+
+/// A matting system on the grid the propagation is solved on: the guide's own, or the guide
+/// halved `halvings` times. The propagated map is smooth and locally affine in the guide,
+/// so it is solved on a quarter of the pixels per halving and brought back to the guide's
+/// grid by a guided upsampling (DESIGN.md §4).
+struct PropagationGrid<'a> {
+    guide: &'a Plane,
+    /// The halved guide, when the solve runs on a halved grid.
+    coarse_guide: Option<Plane>,
+    system: MattingSystem,
 }
 
-/// The structure-guided map from the Zhuo–Sim sparse estimates.
-fn structure_from_sparse(image: &Plane, sparse: &SparseMap, cfg: &EdgeConfig) -> Plane {
-    let structure = tvl1::structure_component(image, cfg.tv_lambda, cfg.tv_iterations);
-    let system = MattingSystem::new(&structure, cfg.matting_epsilon);
-    propagate(&system, sparse, cfg)
+impl<'a> PropagationGrid<'a> {
+    fn new(guide: &'a Plane, cfg: &EdgeConfig) -> Self {
+        let coarse_guide = (cfg.propagation_halvings > 0).then(|| {
+            let mut g = crate::pyramid::downscale_half(guide);
+            for _ in 1..cfg.propagation_halvings {
+                g = crate::pyramid::downscale_half(&g);
+            }
+            g
+        });
+        let system =
+            MattingSystem::new(coarse_guide.as_ref().unwrap_or(guide), cfg.matting_epsilon);
+        PropagationGrid {
+            guide,
+            coarse_guide,
+            system,
+        }
+    }
+
+    /// The known estimates on the solve grid: per block, the mean of its known values.
+    fn restrict(&self, sparse: &SparseMap) -> SparseMap {
+        let Some(coarse) = &self.coarse_guide else {
+            return sparse.clone();
+        };
+        let mut cur = halve_sparse(sparse);
+        while cur.values.width != coarse.width || cur.values.height != coarse.height {
+            cur = halve_sparse(&cur);
+        }
+        cur
+    }
+
+    /// σ on the solve grid; `start` is on that grid too.
+    fn solve(&self, sparse: &SparseMap, cfg: &EdgeConfig, start: Option<&Plane>) -> Plane {
+        self.system
+            .propagate_from(sparse, &cfg.propagation(), cfg.no_edge_sigma(), start)
+            .0
+    }
+
+    /// A σ map of the solve grid on the guide's own grid.
+    fn to_guide_grid(&self, sigma: Plane) -> Plane {
+        match &self.coarse_guide {
+            None => sigma,
+            Some(coarse) => crate::pyramid::guided_upsample(
+                coarse,
+                &sigma,
+                self.guide,
+                UPSAMPLE_RADIUS,
+                UPSAMPLE_EPSILON,
+            ),
+        }
+    }
+
+    /// Restrict, solve, upsample, convert to radius.
+    fn propagate(&self, sparse: &SparseMap, cfg: &EdgeConfig) -> Plane {
+        sigma_map_to_radius(&self.to_guide_grid(self.solve(&self.restrict(sparse), cfg, None)))
+    }
+}
+
+/// 2×2 blocks of `sparse` (a last odd row or column alone): the mean of each block's known
+/// values, known where any is.
+fn halve_sparse(sparse: &SparseMap) -> SparseMap {
+    let (w, h) = (sparse.values.width, sparse.values.height);
+    let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
+    let mut out = SparseMap::empty(cw, ch);
+    for cy in 0..ch {
+        for cx in 0..cw {
+            let (mut sum, mut n) = (0f32, 0u32);
+            for y in 2 * cy..(2 * cy + 2).min(h) {
+                for x in 2 * cx..(2 * cx + 2).min(w) {
+                    let p = y * w + x;
+                    if sparse.mask[p] {
+                        sum += sparse.values.data[p];
+                        n += 1;
+                    }
+                }
+            }
+            if n > 0 {
+                out.set(cy * cw + cx, sum / n as f32);
+            }
+        }
+    }
+    out
+}
+
+fn structure_guide(image: &Plane, cfg: &EdgeConfig) -> Plane {
+    tvl1::structure_component(image, cfg.tv_lambda, cfg.tv_iterations)
 }
 
 /// Zhuo & Sim 2011: disk-radius map of `image` (luminance in [0, 1]).
 pub fn zhuo_sim(image: &Plane, cfg: &EdgeConfig) -> Plane {
     let analysis = EdgeAnalysis::new(image, cfg);
     let sparse = analysis.zhuo_sim_sparse(image, cfg);
-    propagate(
-        &MattingSystem::new(image, cfg.matting_epsilon),
-        &sparse,
-        cfg,
-    )
+    PropagationGrid::new(image, cfg).propagate(&sparse, cfg)
 }
 
 /// Variance-ratio estimator (a reconstruction of the paper's \[20\]): disk-radius map.
 pub fn variance_ratio(image: &Plane, cfg: &EdgeConfig) -> Plane {
     let analysis = EdgeAnalysis::new(image, cfg);
     let sparse = analysis.variance_sparse(image, cfg);
-    propagate(
-        &MattingSystem::new(image, cfg.matting_epsilon),
-        &sparse,
-        cfg,
-    )
+    PropagationGrid::new(image, cfg).propagate(&sparse, cfg)
 }
 
 /// Structure-guided estimator (a stand-in for the paper's \[32\]): disk-radius map.
 pub fn structure_guided(image: &Plane, cfg: &EdgeConfig) -> Plane {
     let analysis = EdgeAnalysis::new(image, cfg);
     let sparse = analysis.zhuo_sim_sparse(image, cfg);
-    structure_from_sparse(image, &sparse, cfg)
+    let structure = structure_guide(image, cfg);
+    PropagationGrid::new(&structure, cfg).propagate(&sparse, cfg)
 }
 
 /// All three maps, `[Zhuo–Sim, variance ratio, structure-guided]`, sharing the gradients,
@@ -232,32 +321,26 @@ pub fn structure_guided(image: &Plane, cfg: &EdgeConfig) -> Plane {
 pub fn all_bases(image: &Plane, cfg: &EdgeConfig) -> [Plane; 3] {
     let analysis = EdgeAnalysis::new(image, cfg);
     let zs_sparse = analysis.zhuo_sim_sparse(image, cfg);
-    let settings = cfg.propagation();
-    let fallback = cfg.no_edge_sigma();
-    let (system, structure_system) = rayon::join(
-        || MattingSystem::new(image, cfg.matting_epsilon),
-        || {
-            let structure = tvl1::structure_component(image, cfg.tv_lambda, cfg.tv_iterations);
-            MattingSystem::new(&structure, cfg.matting_epsilon)
-        },
+    let (grid, structure) = rayon::join(
+        || PropagationGrid::new(image, cfg),
+        || structure_guide(image, cfg),
     );
-    let (zs_sigma, _) = system.propagate(&zs_sparse, &settings, fallback);
+    let (zs_sigma, structure_grid) = rayon::join(
+        || grid.solve(&grid.restrict(&zs_sparse), cfg, None),
+        || PropagationGrid::new(&structure, cfg),
+    );
     let (vr_sigma, st_sigma) = rayon::join(
         || {
             let vr_sparse = analysis.variance_sparse(image, cfg);
-            system.propagate(&vr_sparse, &settings, fallback).0
+            grid.solve(&grid.restrict(&vr_sparse), cfg, None)
         },
         // The same estimates along the structure guide: the Zhuo–Sim map is a close start.
-        || {
-            structure_system
-                .propagate_from(&zs_sparse, &settings, fallback, Some(&zs_sigma))
-                .0
-        },
+        || structure_grid.solve(&structure_grid.restrict(&zs_sparse), cfg, Some(&zs_sigma)),
     );
     [
-        sigma_map_to_radius(&zs_sigma),
-        sigma_map_to_radius(&vr_sigma),
-        sigma_map_to_radius(&st_sigma),
+        sigma_map_to_radius(&grid.to_guide_grid(zs_sigma)),
+        sigma_map_to_radius(&grid.to_guide_grid(vr_sigma)),
+        sigma_map_to_radius(&structure_grid.to_guide_grid(st_sigma)),
     ]
 }
 
@@ -346,6 +429,50 @@ mod tests {
                 .install(|| all_bases(&img, &cfg))
         };
         assert_eq!(run(1), run(2));
+    }
+
+    #[test]
+    fn halving_the_estimates_averages_each_blocks_known_values() {
+        let mut sparse = SparseMap::empty(5, 3);
+        sparse.set(0, 1.0); // block (0, 0) holds (0, 0) and (1, 1)
+        sparse.set(6, 2.0);
+        sparse.set(4, 3.0); // the odd last column: block (2, 0) alone
+        sparse.set(13, 0.5); // (3, 2): the odd last row, block (1, 1)
+        let half = halve_sparse(&sparse);
+        assert_eq!((half.values.width, half.values.height), (3, 2));
+        assert_eq!(half.mask, vec![true, false, true, false, true, false]);
+        assert_eq!(half.values.data[0], 1.5);
+        assert_eq!(half.values.data[2], 3.0);
+        assert_eq!(half.values.data[4], 0.5);
+    }
+
+    #[test]
+    fn the_halved_solve_reads_what_the_full_grid_solve_reads() {
+        // Two regions blurred differently, split by a soft-edged disk, with texture.
+        let (w, h) = (96, 80);
+        let img = Plane::from_fn(w, h, |x, y| {
+            let d = ((x as f32 - 40.0).powi(2) + (y as f32 - 38.0).powi(2)).sqrt();
+            let inside = 1.0 / (1.0 + (-(22.0 - d) * 2.0).exp());
+            0.25 + 0.5 * inside + 0.08 * ((x as f32 * 0.7).sin() * (y as f32 * 0.45).cos())
+        });
+        let full = EdgeConfig::default();
+        let halved = EdgeConfig {
+            propagation_halvings: 1,
+            ..EdgeConfig::default()
+        };
+        let a = all_bases(&img, &full);
+        let b = all_bases(&img, &halved);
+        for (i, (a, b)) in a.iter().zip(&b).enumerate() {
+            check_map(b, w, h, "halved");
+            let mean = a
+                .data
+                .iter()
+                .zip(&b.data)
+                .map(|(p, q)| (p - q).abs() as f64)
+                .sum::<f64>()
+                / a.len() as f64;
+            assert!(mean < 0.08, "basis {i}: mean difference {mean} px");
+        }
     }
 
     #[test]

@@ -359,6 +359,7 @@ impl RtfConfig {
         }
         in_range("edge.ratio_min", e.ratio_min, 0.0, 100.0)?;
         in_range("edge.tv_iterations", e.tv_iterations, 0, 100_000)?;
+        in_range("edge.propagation_halvings", e.propagation_halvings, 0, 4)?;
         in_range(
             "edge.solver_max_iterations",
             e.solver_max_iterations,
