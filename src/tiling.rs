@@ -23,9 +23,11 @@ use crate::plane::Plane;
 /// working set is about 1.1 kB per pixel, so an image of this size peaks at 1.4 GB
 /// (docs/DESIGN.md §11).
 pub const TILE_ABOVE_PIXELS: usize = 1152 * 1152;
-/// Side of a tile's core: with its margins a tile has 896² pixels, whose working set leaves
-/// room under 2 GB for a 50 MP photograph's own planes.
-pub const TILE_CORE: usize = 768;
+/// Side of a tile's core: with its margins a tile has 1152² pixels. Tiled levels solve the
+/// edge propagation on the halved grid, so such a tile's working set leaves room under 2 GB
+/// for a 50 MP photograph's own planes (1.4 GB in all); the margins add a fifth to the work
+/// where 768² cores added a third (docs/DESIGN.md §11).
+pub const TILE_CORE: usize = 1024;
 /// Margin estimated around every core and discarded.
 pub const TILE_MARGIN: usize = 64;
 
