@@ -50,6 +50,14 @@ fn bench_edge(c: &mut Criterion) {
     group.bench_function("all_bases (photograph, the `edge` stage)", |b| {
         b.iter(|| edge::all_bases(&photo, &cfg))
     });
+    let halved = EdgeConfig {
+        propagation_halvings: 1,
+        ..EdgeConfig::default()
+    };
+    group.bench_function(
+        "all_bases (photograph, halved grid as on tiled levels)",
+        |b| b.iter(|| edge::all_bases(&photo, &halved)),
+    );
     group.bench_function("zhuo_sim", |b| b.iter(|| edge::zhuo_sim(&img, &cfg)));
     group.bench_function("variance_ratio", |b| {
         b.iter(|| edge::variance_ratio(&img, &cfg))
