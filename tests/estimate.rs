@@ -221,6 +221,12 @@ fn bad_inputs_fail_cleanly() {
         "does not exist",
         d,
     );
+    assert_fails(
+        &["estimate", g, "-o", out_s, "--edge-grid", "quarter"],
+        "--edge-grid",
+        "unknown edge grid",
+        d,
+    );
 }
 
 #[test]
