@@ -303,9 +303,20 @@ fn estimate_level(
         likelihood: fixed_noise(&options.likelihood, timings),
         ..options.clone()
     };
+    // Tiles solving the edge propagation on the full grid need four times its memory.
+    let full_edge_grid = match method {
+        Method::Rtf => false,
+        Method::Full => model.is_some_and(|m| m.config.edge.propagation_halvings == 0),
+        _ => options.edge.propagation_halvings == 0,
+    };
+    let core = if full_edge_grid {
+        tiling::TILE_CORE_FULL_EDGE_GRID
+    } else {
+        tiling::TILE_CORE
+    };
     let planes = tiling::estimate_tiled_planes_where(
         image,
-        tiling::TILE_CORE,
+        core,
         tiling::TILE_MARGIN,
         |tile| {
             let wanted = needed.is_none_or(|n| tile.core_of(n).data.iter().any(|&v| v > 0.0));

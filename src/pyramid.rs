@@ -70,6 +70,16 @@ pub enum EdgeGrid {
 /// [`EdgeGrid::Auto`]: the size above which a level is also tiled.
 pub const HALVED_EDGE_GRID_ABOVE_PIXELS: usize = crate::tiling::TILE_ABOVE_PIXELS;
 
+impl std::fmt::Display for EdgeGrid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            EdgeGrid::Auto => "auto",
+            EdgeGrid::Full => "full",
+            EdgeGrid::Halved => "halved",
+        })
+    }
+}
+
 impl std::str::FromStr for EdgeGrid {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, String> {

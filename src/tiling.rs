@@ -28,6 +28,9 @@ pub const TILE_ABOVE_PIXELS: usize = 1152 * 1152;
 /// for a 50 MP photograph's own planes (1.4 GB in all); the margins add a fifth to the work
 /// where 768² cores added a third (docs/DESIGN.md §11).
 pub const TILE_CORE: usize = 1024;
+/// Side of a tile's core when the edge propagation runs on the full grid (`--edge-grid full`):
+/// 896² tiles, whose working set fits the same bound.
+pub const TILE_CORE_FULL_EDGE_GRID: usize = 768;
 /// Margin estimated around every core and discarded.
 pub const TILE_MARGIN: usize = 64;
 

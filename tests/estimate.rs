@@ -443,3 +443,26 @@ fn a_noisy_jpeg_reads_its_blur_where_the_same_pixels_in_a_png_read_sharper() {
         "PNG {from_png} px, JPEG {from_jpeg} px"
     );
 }
+
+#[test]
+fn the_maps_metadata_names_the_edge_grid_of_the_edge_methods_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.png");
+    textured_rgb(64, 48).save(&input).unwrap();
+    for (method, grid, shown) in [
+        ("zhuo-sim", "halved", true),
+        ("zhuo-sim", "auto", true),
+        ("ml", "halved", false),
+    ] {
+        let out = dir.path().join(format!("{method}-{grid}.exr"));
+        let o = estimate(&input, &out, &["--method", method, "--edge-grid", grid]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let info = stdout(&run(&["info", out.to_str().unwrap()]));
+        let line = info.lines().find(|l| l.trim_start().starts_with("edge_grid"));
+        match (shown, line) {
+            (true, Some(l)) => assert!(l.contains(&format!("\"{grid}\"")), "{info}"),
+            (false, None) => {}
+            _ => panic!("{method} --edge-grid {grid}: {info}"),
+        }
+    }
+}

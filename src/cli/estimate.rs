@@ -338,11 +338,18 @@ pub fn load_model(
 
 /// What the map's metadata records of how it was estimated beyond the method.
 fn details(
+    method: Method,
     options: &EstimateOptions,
     levels: &[dme::internals::pyramid::LevelReport],
 ) -> serde_json::Map<String, serde_json::Value> {
     let mut d = serde_json::Map::new();
     d.insert("max_radius".into(), options.pyramid.max_radius.into());
+    if !matches!(method, Method::Ml | Method::Ml1 | Method::Rtf) {
+        d.insert(
+            "edge_grid".into(),
+            options.pyramid.edge_grid.to_string().into(),
+        );
+    }
     if let Some(px) = options.pyramid.work_pixels {
         d.insert("work_pixels".into(), px.into());
     }
@@ -407,7 +414,7 @@ impl RunContext<'_> {
             source: Some(job.input.display().to_string()),
             width: map.width,
             height: map.height,
-            details: details(&options, &levels),
+            details: details(self.method, &options, &levels),
         };
         if let (Some(path), Some(confidence)) = (&confidence_file, confidence.first()) {
             let meta = MapMetadata {
