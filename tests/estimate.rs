@@ -458,7 +458,9 @@ fn the_maps_metadata_names_the_edge_grid_of_the_edge_methods_only() {
         let o = estimate(&input, &out, &["--method", method, "--edge-grid", grid]);
         assert!(o.status.success(), "{}", stderr(&o));
         let info = stdout(&run(&["info", out.to_str().unwrap()]));
-        let line = info.lines().find(|l| l.trim_start().starts_with("edge_grid"));
+        let line = info
+            .lines()
+            .find(|l| l.trim_start().starts_with("edge_grid"));
         match (shown, line) {
             (true, Some(l)) => assert!(l.contains(&format!("\"{grid}\"")), "{info}"),
             (false, None) => {}

@@ -207,20 +207,18 @@ struct PropagationGrid<'a> {
 
 impl<'a> PropagationGrid<'a> {
     fn new(guide: &'a Plane, cfg: &EdgeConfig) -> Self {
-        let coarse_guide = (cfg.propagation_halvings > 0).then(|| {
-            let mut g = crate::pyramid::downscale_half(guide);
-            for _ in 1..cfg.propagation_halvings {
-                g = crate::pyramid::downscale_half(&g);
-            }
-            g
-        });
-        let system =
-            MattingSystem::new(coarse_guide.as_ref().unwrap_or(guide), cfg.matting_epsilon);
+        let coarse_guide = halved_guide(guide, cfg);
+        let system = solve_system(guide, coarse_guide.as_ref(), cfg);
         PropagationGrid {
             guide,
             coarse_guide,
             system,
         }
+    }
+
+    /// The guide on the solve grid.
+    fn solve_guide(&self) -> &Plane {
+        self.coarse_guide.as_ref().unwrap_or(self.guide)
     }
 
     /// The known estimates on the solve grid: per block, the mean of its known values.
@@ -288,8 +286,29 @@ fn halve_sparse(sparse: &SparseMap) -> SparseMap {
     out
 }
 
-fn structure_guide(image: &Plane, cfg: &EdgeConfig) -> Plane {
-    tvl1::structure_component(image, cfg.tv_lambda, cfg.tv_iterations)
+/// `guide` halved `cfg.propagation_halvings` times (`None` when the solve runs on its grid).
+fn halved_guide(guide: &Plane, cfg: &EdgeConfig) -> Option<Plane> {
+    (cfg.propagation_halvings > 0).then(|| {
+        let mut g = crate::pyramid::downscale_half(guide);
+        for _ in 1..cfg.propagation_halvings {
+            g = crate::pyramid::downscale_half(&g);
+        }
+        g
+    })
+}
+
+fn solve_system(guide: &Plane, coarse_guide: Option<&Plane>, cfg: &EdgeConfig) -> MattingSystem {
+    MattingSystem::new(coarse_guide.unwrap_or(guide), cfg.matting_epsilon)
+}
+
+/// The structure-guided estimator's system: the matting Laplacian of the TV-L1 structure
+/// component of the solve grid's guide. On a halved grid λ doubles per halving, so the
+/// decomposition removes the same widths of the photograph (about 2/λ of its pixels), at a
+/// quarter of the cost per halving.
+fn structure_system(solve_guide: &Plane, cfg: &EdgeConfig) -> MattingSystem {
+    let lambda = cfg.tv_lambda * (1u64 << cfg.propagation_halvings) as f64;
+    let structure = tvl1::structure_component(solve_guide, lambda, cfg.tv_iterations);
+    MattingSystem::new(&structure, cfg.matting_epsilon)
 }
 
 /// Zhuo & Sim 2011: disk-radius map of `image` (luminance in [0, 1]).
@@ -310,38 +329,51 @@ pub fn variance_ratio(image: &Plane, cfg: &EdgeConfig) -> Plane {
 pub fn structure_guided(image: &Plane, cfg: &EdgeConfig) -> Plane {
     let analysis = EdgeAnalysis::new(image, cfg);
     let sparse = analysis.zhuo_sim_sparse(image, cfg);
-    let structure = structure_guide(image, cfg);
-    PropagationGrid::new(&structure, cfg).propagate(&sparse, cfg)
+    let grid = PropagationGrid::new(image, cfg);
+    let (sigma, _) = structure_system(grid.solve_guide(), cfg).propagate(
+        &grid.restrict(&sparse),
+        &cfg.propagation(),
+        cfg.no_edge_sigma(),
+    );
+    sigma_map_to_radius(&grid.to_guide_grid(sigma))
 }
 
 /// All three maps, `[Zhuo–Sim, variance ratio, structure-guided]`, sharing the gradients,
-/// the edges, the Zhuo–Sim sparse estimates and the input's matting Laplacian levels; the
-/// structure guide is built beside the input's system, and its solve starts from the
-/// Zhuo–Sim map (the same estimates along a similar guide, so fewer iterations).
+/// the edges, the Zhuo–Sim sparse estimates, the solve grid and the input's matting Laplacian
+/// levels; the structure guide's system is built beside the input's, and its solve starts from
+/// the Zhuo–Sim map (the same estimates along a similar guide, so fewer iterations).
 pub fn all_bases(image: &Plane, cfg: &EdgeConfig) -> [Plane; 3] {
     let analysis = EdgeAnalysis::new(image, cfg);
     let zs_sparse = analysis.zhuo_sim_sparse(image, cfg);
-    let (grid, structure) = rayon::join(
-        || PropagationGrid::new(image, cfg),
-        || structure_guide(image, cfg),
+    let coarse_guide = halved_guide(image, cfg);
+    let solve_guide = coarse_guide.as_ref().unwrap_or(image);
+    let (system, structure_system) = rayon::join(
+        || solve_system(image, coarse_guide.as_ref(), cfg),
+        || structure_system(solve_guide, cfg),
     );
-    let (zs_sigma, structure_grid) = rayon::join(
-        || grid.solve(&grid.restrict(&zs_sparse), cfg, None),
-        || PropagationGrid::new(&structure, cfg),
-    );
+    let grid = PropagationGrid {
+        guide: image,
+        coarse_guide,
+        system,
+    };
+    let zs_known = grid.restrict(&zs_sparse);
+    let zs_sigma = grid.solve(&zs_known, cfg, None);
     let (vr_sigma, st_sigma) = rayon::join(
         || {
             let vr_sparse = analysis.variance_sparse(image, cfg);
             grid.solve(&grid.restrict(&vr_sparse), cfg, None)
         },
         // The same estimates along the structure guide: the Zhuo–Sim map is a close start.
-        || structure_grid.solve(&structure_grid.restrict(&zs_sparse), cfg, Some(&zs_sigma)),
+        || {
+            let settings = cfg.propagation();
+            structure_system
+                .propagate_from(&zs_known, &settings, cfg.no_edge_sigma(), Some(&zs_sigma))
+                .0
+        },
     );
-    [
-        sigma_map_to_radius(&grid.to_guide_grid(zs_sigma)),
-        sigma_map_to_radius(&grid.to_guide_grid(vr_sigma)),
-        sigma_map_to_radius(&structure_grid.to_guide_grid(st_sigma)),
-    ]
+    // On a halved grid every map returns guided by the image: the structure component was
+    // computed on the halved grid only.
+    [zs_sigma, vr_sigma, st_sigma].map(|sigma| sigma_map_to_radius(&grid.to_guide_grid(sigma)))
 }
 
 #[cfg(test)]
@@ -462,6 +494,17 @@ mod tests {
         };
         let a = all_bases(&img, &full);
         let b = all_bases(&img, &halved);
+        // The shared path and the single estimators agree on the halved grid too.
+        assert_eq!(b[0], zhuo_sim(&img, &halved));
+        assert_eq!(b[1], variance_ratio(&img, &halved));
+        let alone = structure_guided(&img, &halved);
+        let worst = b[2]
+            .data
+            .iter()
+            .zip(&alone.data)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0f32, f32::max);
+        assert!(worst < 0.02, "halved structure maps differ by {worst} px");
         for (i, (a, b)) in a.iter().zip(&b).enumerate() {
             check_map(b, w, h, "halved");
             let mean = a
