@@ -25,7 +25,7 @@ use crate::plane::Plane;
 pub const TILE_ABOVE_PIXELS: usize = 1152 * 1152;
 /// Side of a tile's core: with its margins a tile has 1152² pixels. Tiled levels solve the
 /// edge propagation on the halved grid, so such a tile's working set leaves room under 2 GB
-/// for a 50 MP photograph's own planes (1.4 GB in all); the margins add a fifth to the work
+/// for a 50 MP photograph's own planes (1.5 GB in all); the margins add a fifth to the work
 /// where 768² cores added a third (docs/DESIGN.md §11).
 pub const TILE_CORE: usize = 1024;
 /// Side of a tile's core when the edge propagation runs on the full grid (`--edge-grid full`):
