@@ -194,31 +194,39 @@ pub fn sigma_map_to_radius(sigma: &Plane) -> Plane {
 const UPSAMPLE_RADIUS: usize = 1;
 const UPSAMPLE_EPSILON: f32 = 1e-4;
 
-/// A matting system on the grid the propagation is solved on: the guide's own, or the guide
-/// halved `halvings` times. The propagated map is smooth and locally affine in the guide,
-/// so it is solved on a quarter of the pixels per halving and brought back to the guide's
-/// grid by a guided upsampling (DESIGN.md §4).
+/// The grid the propagation is solved on: the guide's own, or the guide halved `halvings`
+/// times. The propagated map is smooth and locally affine in the guide, so it is solved on a
+/// quarter of the pixels per halving and brought back to the guide's grid by a guided
+/// upsampling (DESIGN.md §4).
 struct PropagationGrid<'a> {
     guide: &'a Plane,
     /// The halved guide, when the solve runs on a halved grid.
     coarse_guide: Option<Plane>,
-    system: MattingSystem,
 }
 
 impl<'a> PropagationGrid<'a> {
     fn new(guide: &'a Plane, cfg: &EdgeConfig) -> Self {
-        let coarse_guide = halved_guide(guide, cfg);
-        let system = solve_system(guide, coarse_guide.as_ref(), cfg);
+        let coarse_guide = (cfg.propagation_halvings > 0).then(|| {
+            let mut g = crate::pyramid::downscale_half(guide);
+            for _ in 1..cfg.propagation_halvings {
+                g = crate::pyramid::downscale_half(&g);
+            }
+            g
+        });
         PropagationGrid {
             guide,
             coarse_guide,
-            system,
         }
     }
 
     /// The guide on the solve grid.
     fn solve_guide(&self) -> &Plane {
         self.coarse_guide.as_ref().unwrap_or(self.guide)
+    }
+
+    /// The matting system of the solve grid's guide.
+    fn system(&self, cfg: &EdgeConfig) -> MattingSystem {
+        MattingSystem::new(self.solve_guide(), cfg.matting_epsilon)
     }
 
     /// The known estimates on the solve grid: per block, the mean of its known values.
@@ -231,13 +239,6 @@ impl<'a> PropagationGrid<'a> {
             cur = halve_sparse(&cur);
         }
         cur
-    }
-
-    /// σ on the solve grid; `start` is on that grid too.
-    fn solve(&self, sparse: &SparseMap, cfg: &EdgeConfig, start: Option<&Plane>) -> Plane {
-        self.system
-            .propagate_from(sparse, &cfg.propagation(), cfg.no_edge_sigma(), start)
-            .0
     }
 
     /// A σ map of the solve grid on the guide's own grid.
@@ -254,9 +255,12 @@ impl<'a> PropagationGrid<'a> {
         }
     }
 
-    /// Restrict, solve, upsample, convert to radius.
-    fn propagate(&self, sparse: &SparseMap, cfg: &EdgeConfig) -> Plane {
-        sigma_map_to_radius(&self.to_guide_grid(self.solve(&self.restrict(sparse), cfg, None)))
+    /// `sparse` propagated by `system` (of this grid's solve guide, or one derived from it),
+    /// as a radius map on the guide's grid.
+    fn propagate(&self, system: &MattingSystem, sparse: &SparseMap, cfg: &EdgeConfig) -> Plane {
+        let known = self.restrict(sparse);
+        let (sigma, _) = system.propagate(&known, &cfg.propagation(), cfg.no_edge_sigma());
+        sigma_map_to_radius(&self.to_guide_grid(sigma))
     }
 }
 
@@ -286,21 +290,6 @@ fn halve_sparse(sparse: &SparseMap) -> SparseMap {
     out
 }
 
-/// `guide` halved `cfg.propagation_halvings` times (`None` when the solve runs on its grid).
-fn halved_guide(guide: &Plane, cfg: &EdgeConfig) -> Option<Plane> {
-    (cfg.propagation_halvings > 0).then(|| {
-        let mut g = crate::pyramid::downscale_half(guide);
-        for _ in 1..cfg.propagation_halvings {
-            g = crate::pyramid::downscale_half(&g);
-        }
-        g
-    })
-}
-
-fn solve_system(guide: &Plane, coarse_guide: Option<&Plane>, cfg: &EdgeConfig) -> MattingSystem {
-    MattingSystem::new(coarse_guide.unwrap_or(guide), cfg.matting_epsilon)
-}
-
 /// The structure-guided estimator's system: the matting Laplacian of the TV-L1 structure
 /// component of the solve grid's guide. On a halved grid λ doubles per halving, so the
 /// decomposition removes the same widths of the photograph (about 2/λ of its pixels), at a
@@ -315,14 +304,16 @@ fn structure_system(solve_guide: &Plane, cfg: &EdgeConfig) -> MattingSystem {
 pub fn zhuo_sim(image: &Plane, cfg: &EdgeConfig) -> Plane {
     let analysis = EdgeAnalysis::new(image, cfg);
     let sparse = analysis.zhuo_sim_sparse(image, cfg);
-    PropagationGrid::new(image, cfg).propagate(&sparse, cfg)
+    let grid = PropagationGrid::new(image, cfg);
+    grid.propagate(&grid.system(cfg), &sparse, cfg)
 }
 
 /// Variance-ratio estimator (a reconstruction of the paper's \[20\]): disk-radius map.
 pub fn variance_ratio(image: &Plane, cfg: &EdgeConfig) -> Plane {
     let analysis = EdgeAnalysis::new(image, cfg);
     let sparse = analysis.variance_sparse(image, cfg);
-    PropagationGrid::new(image, cfg).propagate(&sparse, cfg)
+    let grid = PropagationGrid::new(image, cfg);
+    grid.propagate(&grid.system(cfg), &sparse, cfg)
 }
 
 /// Structure-guided estimator (a stand-in for the paper's \[32\]): disk-radius map.
@@ -330,12 +321,7 @@ pub fn structure_guided(image: &Plane, cfg: &EdgeConfig) -> Plane {
     let analysis = EdgeAnalysis::new(image, cfg);
     let sparse = analysis.zhuo_sim_sparse(image, cfg);
     let grid = PropagationGrid::new(image, cfg);
-    let (sigma, _) = structure_system(grid.solve_guide(), cfg).propagate(
-        &grid.restrict(&sparse),
-        &cfg.propagation(),
-        cfg.no_edge_sigma(),
-    );
-    sigma_map_to_radius(&grid.to_guide_grid(sigma))
+    grid.propagate(&structure_system(grid.solve_guide(), cfg), &sparse, cfg)
 }
 
 /// All three maps, `[Zhuo–Sim, variance ratio, structure-guided]`, sharing the gradients,
@@ -345,29 +331,23 @@ pub fn structure_guided(image: &Plane, cfg: &EdgeConfig) -> Plane {
 pub fn all_bases(image: &Plane, cfg: &EdgeConfig) -> [Plane; 3] {
     let analysis = EdgeAnalysis::new(image, cfg);
     let zs_sparse = analysis.zhuo_sim_sparse(image, cfg);
-    let coarse_guide = halved_guide(image, cfg);
-    let solve_guide = coarse_guide.as_ref().unwrap_or(image);
+    let grid = PropagationGrid::new(image, cfg);
     let (system, structure_system) = rayon::join(
-        || solve_system(image, coarse_guide.as_ref(), cfg),
-        || structure_system(solve_guide, cfg),
+        || grid.system(cfg),
+        || structure_system(grid.solve_guide(), cfg),
     );
-    let grid = PropagationGrid {
-        guide: image,
-        coarse_guide,
-        system,
-    };
+    let (settings, fallback) = (cfg.propagation(), cfg.no_edge_sigma());
     let zs_known = grid.restrict(&zs_sparse);
-    let zs_sigma = grid.solve(&zs_known, cfg, None);
+    let (zs_sigma, _) = system.propagate(&zs_known, &settings, fallback);
     let (vr_sigma, st_sigma) = rayon::join(
         || {
-            let vr_sparse = analysis.variance_sparse(image, cfg);
-            grid.solve(&grid.restrict(&vr_sparse), cfg, None)
+            let vr_known = grid.restrict(&analysis.variance_sparse(image, cfg));
+            system.propagate(&vr_known, &settings, fallback).0
         },
         // The same estimates along the structure guide: the Zhuo–Sim map is a close start.
         || {
-            let settings = cfg.propagation();
             structure_system
-                .propagate_from(&zs_known, &settings, cfg.no_edge_sigma(), Some(&zs_sigma))
+                .propagate_from(&zs_known, &settings, fallback, Some(&zs_sigma))
                 .0
         },
     );
@@ -380,6 +360,14 @@ pub fn all_bases(image: &Plane, cfg: &EdgeConfig) -> [Plane; 3] {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    fn largest_difference(a: &Plane, b: &Plane) -> f32 {
+        a.data
+            .iter()
+            .zip(&b.data)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0f32, f32::max)
+    }
 
     fn check_map(map: &Plane, w: usize, h: usize, what: &str) {
         assert_eq!((map.width, map.height), (w, h), "{what}");
@@ -436,13 +424,7 @@ mod tests {
         assert_eq!(vr, variance_ratio(&img, &cfg));
         // The shared path starts the structure solve from the Zhuo–Sim map: the same system
         // solved to the same tolerance from another start.
-        let alone = structure_guided(&img, &cfg);
-        let worst = st
-            .data
-            .iter()
-            .zip(&alone.data)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0f32, f32::max);
+        let worst = largest_difference(&st, &structure_guided(&img, &cfg));
         assert!(worst < 0.02, "structure maps differ by {worst} px");
     }
 
@@ -497,13 +479,7 @@ mod tests {
         // The shared path and the single estimators agree on the halved grid too.
         assert_eq!(b[0], zhuo_sim(&img, &halved));
         assert_eq!(b[1], variance_ratio(&img, &halved));
-        let alone = structure_guided(&img, &halved);
-        let worst = b[2]
-            .data
-            .iter()
-            .zip(&alone.data)
-            .map(|(p, q)| (p - q).abs())
-            .fold(0f32, f32::max);
+        let worst = largest_difference(&b[2], &structure_guided(&img, &halved));
         assert!(worst < 0.02, "halved structure maps differ by {worst} px");
         for (i, (a, b)) in a.iter().zip(&b).enumerate() {
             check_map(b, w, h, "halved");
