@@ -197,6 +197,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.deblur || args.detect {
         return run_applications(&args, &sets, &methods, &models, &options, split);
     }
+    let mut stdout = super::Stdout::default();
     let mut reports: Vec<(String, EvalReport)> = Vec::new();
     for (label, dir) in &sets {
         let dataset = Dataset::open(dir)?;
@@ -208,7 +209,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &models,
             true,
         )?;
-        print_report(label, &report, args.summary_only);
+        stdout.print(&report_text(label, &report, args.summary_only))?;
         if let Some(plot) = &args.plot {
             let path = if sets.len() > 1 {
                 suffixed(plot, label)
@@ -237,6 +238,7 @@ fn run_applications(
     split: Option<String>,
 ) -> anyhow::Result<()> {
     use dme::internals::eval::apps::*;
+    let mut stdout = super::Stdout::default();
     let mut json = serde_json::Map::new();
     for (label, dir) in sets {
         let dataset = Dataset::open(dir)?;
@@ -276,8 +278,10 @@ fn run_applications(
                 deblur: deblur_config(args),
             };
             let report = deblur_evaluation(&dataset, &maps, methods, &opts)?;
-            println!("{title}: deblurring, PSNR/SSIM against the sharp images\n");
-            print!("{}", report.table());
+            stdout.print(&format!(
+                "{title}: deblurring, PSNR/SSIM against the sharp images\n\n{}",
+                report.table()
+            ))?;
             json.insert(format!("{label}deblur"), serde_json::to_value(&report)?);
         }
         if args.detect {
@@ -296,8 +300,7 @@ fn run_applications(
                 ..defaults
             };
             let report = detect_evaluation(&dataset, &maps, methods, &opts)?;
-            println!("{title}: blur detection\n");
-            print!("{}", report.table());
+            stdout.print(&format!("{title}: blur detection\n\n{}", report.table()))?;
             if let Some(plot) = &args.plot {
                 let path = if sets.len() > 1 {
                     suffixed(plot, label)
@@ -309,7 +312,7 @@ fn run_applications(
             }
             json.insert(format!("{label}detect"), serde_json::to_value(&report)?);
         }
-        println!();
+        stdout.print("\n")?;
     }
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&serde_json::Value::Object(json))?;
@@ -457,44 +460,44 @@ fn methods_and_models(args: &Args) -> anyhow::Result<(Vec<Method>, Models)> {
     Ok((methods, models))
 }
 
-fn print_report(label: &str, report: &EvalReport, summary_only: bool) {
+/// The tables of one set's report, as `dme eval` prints them.
+fn report_text(label: &str, report: &EvalReport, summary_only: bool) -> String {
     let title = if label.is_empty() {
         String::new()
     } else {
         format!(" [{label}]")
     };
-    println!(
-        "{}{title}: split {}, {} images",
+    let mut text = format!(
+        "{}{title}: split {}, {} images\n",
         report.dataset,
         report.split,
         report.images.len()
     );
     if !summary_only {
-        println!();
-        print!("{}", per_image_table(report));
+        text += "\n";
+        text += &per_image_table(report);
     }
     if report.by_kind.len() > 1 {
-        println!();
-        print!("{}", kind_table(report));
+        text += "\n";
+        text += &kind_table(report);
     }
     if !report.by_condition.is_empty() {
-        println!();
-        print!("{}", condition_table(report));
+        text += "\n";
+        text += &condition_table(report);
     }
     if !report.by_radius.is_empty() {
-        println!();
-        println!("Error by true radius, MAE/bias (estimate − truth), pixels pooled:");
-        print!("{}", radius_table(report));
+        text += "\nError by true radius, MAE/bias (estimate − truth), pixels pooled:\n";
+        text += &radius_table(report);
     }
-    println!();
-    print!("{}", summary_table(report));
+    text += "\n";
+    text += &summary_table(report);
     let sparsification = sparsification_table(report);
     if !sparsification.is_empty() {
-        println!();
-        println!("Confidence: MAE of the most confident share of each image's pixels:");
-        print!("{sparsification}");
+        text += "\nConfidence: MAE of the most confident share of each image's pixels:\n";
+        text += &sparsification;
     }
-    println!();
+    text += "\n";
+    text
 }
 
 fn write_json(path: &Path, reports: &[(String, EvalReport)]) -> anyhow::Result<()> {

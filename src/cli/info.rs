@@ -1,7 +1,6 @@
 //! `dme info`: what a map file holds: its size, units, how it was made, and its values.
 
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use dme::internals::imageio::{read_map, read_map_metadata, MapCheck, MapFormat};
@@ -15,7 +14,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut stdout = std::io::stdout().lock();
+    let mut stdout = super::Stdout::default();
     for (k, path) in args.maps.iter().enumerate() {
         let mut text = if k > 0 {
             "\n".to_string()
@@ -23,10 +22,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             String::new()
         };
         describe(path, &mut text)?;
-        // A reader that stops early (`dme info map.exr | head`) is not an error.
-        match stdout.write_all(text.as_bytes()) {
-            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
-            other => other?,
+        stdout.print(&text)?;
+        if stdout.closed() {
+            break;
         }
     }
     Ok(())

@@ -110,6 +110,36 @@ fn one_line_usage_error(e: &clap::Error) -> String {
     format!("error: {line} (see --help)")
 }
 
+/// Standard output for reports and tables. A reader that stops early (`dme eval … | head`)
+/// is not an error: what follows is dropped and the command goes on (its files still get
+/// written); any other write error is one.
+#[derive(Default)]
+pub struct Stdout {
+    closed: bool,
+}
+
+impl Stdout {
+    pub fn print(&mut self, text: &str) -> anyhow::Result<()> {
+        use std::io::Write as _;
+        if self.closed {
+            return Ok(());
+        }
+        let mut out = std::io::stdout().lock();
+        match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+                self.closed = true;
+                Ok(())
+            }
+            other => Ok(other?),
+        }
+    }
+
+    /// Whether the reader has gone.
+    pub fn closed(&self) -> bool {
+        self.closed
+    }
+}
+
 /// Parse a comma-separated method list.
 pub fn parse_methods(s: &str) -> Result<Vec<dme::Method>, String> {
     s.split(',')
