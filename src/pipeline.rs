@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{DmeError, Result};
 use crate::likelihood::{self, LikelihoodConfig};
 use crate::map::DefocusMap;
-use crate::plane::Plane;
+use crate::plane::{Plane, Rect};
 use crate::tiling;
 use crate::timings::Timings;
 
@@ -272,7 +272,7 @@ fn estimate_level(
         }
     };
     if !tiled {
-        let map = estimate_whole(image, method, options, model, timings);
+        let map = estimate_whole(image, None, method, options, model, timings);
         advance(image.len());
         return map;
     }
@@ -326,13 +326,32 @@ fn estimate_level(
             wanted
         },
         |tile, outer| {
+            // The model methods read their feature on a narrower margin than the edge maps.
+            if !method.needs_model() {
+                let e = estimate_whole(outer, None, method, &tile_options, model, timings)?;
+                advance(tile.core_w * tile.core_h);
+                return Ok(std::iter::once(e.map).chain(e.confidence).collect());
+            }
+            let rect = tile.core_with_margin(tiling::FEATURE_MARGIN);
             let e = estimate_whole(
                 outer,
+                Some(rect),
                 method,
                 &tile_options,
                 tile_model.as_ref().or(model),
                 timings,
             )?;
+            // Back at the outer rectangle's size, where the tiles' cores are pasted from (the
+            // rest is never read).
+            let at_outer = |p: Plane| {
+                let mut full = Plane::new(outer.width, outer.height);
+                full.paste(&p, rect.x, rect.y);
+                full
+            };
+            let e = Planes {
+                map: at_outer(e.map),
+                confidence: e.confidence.into_iter().map(at_outer).collect(),
+            };
             advance(tile.core_w * tile.core_h);
             Ok(std::iter::once(e.map).chain(e.confidence).collect())
         },
@@ -344,28 +363,35 @@ fn estimate_level(
     })
 }
 
-/// [`estimate`] on the whole image at once, with the confidence when asked.
+/// [`estimate`] on the whole image at once, with the confidence when asked; with `within`
+/// (the model methods only), of that rectangle, its edge maps read on the whole image.
 fn estimate_whole(
     image: &Plane,
+    within: Option<Rect>,
     method: Method,
     options: &EstimateOptions,
     model: Option<&crate::rtf::Model>,
     timings: &mut Timings,
 ) -> Result<Planes> {
+    debug_assert!(within.is_none() || method.needs_model());
     if options.confidence.is_empty() {
-        return estimate_map(image, method, options, model, timings).map(|map| Planes {
+        return estimate_map(image, within, method, options, model, timings).map(|map| Planes {
             map,
             confidence: Vec::new(),
         });
     }
-    let mut cues = timings.time("confidence", || crate::confidence::Cues::of_image(image));
+    let part = within.map(|r| image.crop_rect(r));
+    let local = part.as_ref().unwrap_or(image);
+    let mut cues = timings.time("confidence", || crate::confidence::Cues::of_image(local));
     let map = match method {
         Method::Rtf | Method::Full => {
             let model = model
                 .ok_or_else(|| DmeError::Config(format!("method '{method}' needs a model")))?;
-            check_size(image)?;
+            check_size(local)?;
             let (base, spread) = crate::rtf::data::BaseInputs::compute_with_spread(
                 image,
+                within,
+                true,
                 &model.config,
                 options.quantisation.as_ref(),
                 timings,
@@ -380,8 +406,12 @@ fn estimate_whole(
         }
         Method::Ml | Method::Ml1 => {
             // The likelihood's spread planes only for the cues that read them.
-            let radii_only = !options.confidence.iter().any(|c| c.needs_likelihood());
-            let feature = ml_feature(image, method, options, radii_only, timings)?;
+            let parts = if options.confidence.iter().any(|c| c.needs_likelihood()) {
+                likelihood::FeatureParts::All
+            } else {
+                likelihood::FeatureParts::RadiiOnly
+            };
+            let feature = ml_feature(image, method, options, parts, timings)?;
             cues.spread = feature.spread;
             feature
                 .radii
@@ -390,11 +420,17 @@ fn estimate_whole(
                 .expect("feature has one channel")
         }
         _ => {
-            let map = estimate_map(image, method, options, model, timings)?;
+            let map = estimate_map(image, None, method, options, model, timings)?;
             // The edge methods have no likelihood of their own: read the two-orientation one
             // when a cue needs it.
             if options.confidence.iter().any(|c| c.needs_likelihood()) {
-                let feature = ml_feature(image, Method::Ml, options, false, timings)?;
+                let feature = ml_feature(
+                    image,
+                    Method::Ml,
+                    options,
+                    likelihood::FeatureParts::All,
+                    timings,
+                )?;
                 cues.spread = feature.spread;
                 cues.ml = feature.radii.into_iter().next();
             }
@@ -437,7 +473,7 @@ fn ml_feature(
     image: &Plane,
     method: Method,
     options: &EstimateOptions,
-    radii_only: bool,
+    parts: likelihood::FeatureParts,
     timings: &mut Timings,
 ) -> Result<likelihood::Feature> {
     let mut cfg = options.likelihood.clone();
@@ -445,24 +481,31 @@ fn ml_feature(
         cfg.orientations = likelihood::Orientations::One;
     }
     cfg.k = 1;
-    cfg.radii_only = radii_only;
+    cfg.parts = parts;
     likelihood::compute_feature_rounded(image, &cfg, options.quantisation.as_ref(), timings)
 }
 
 /// The map alone.
 fn estimate_map(
     image: &Plane,
+    within: Option<Rect>,
     method: Method,
     options: &EstimateOptions,
     model: Option<&crate::rtf::Model>,
     timings: &mut Timings,
 ) -> Result<Plane> {
     match method {
-        Method::Ml | Method::Ml1 => Ok(ml_feature(image, method, options, true, timings)?
-            .radii
-            .into_iter()
-            .next()
-            .expect("feature has one channel")),
+        Method::Ml | Method::Ml1 => Ok(ml_feature(
+            image,
+            method,
+            options,
+            likelihood::FeatureParts::RadiiOnly,
+            timings,
+        )?
+        .radii
+        .into_iter()
+        .next()
+        .expect("feature has one channel")),
         Method::ZhuoSim => {
             Ok(timings.time("zhuo-sim", || crate::edge::zhuo_sim(image, &options.edge)))
         }
@@ -476,7 +519,7 @@ fn estimate_map(
             let model = model
                 .ok_or_else(|| DmeError::Config(format!("method '{method}' needs a model")))?;
             model
-                .estimate_with_stats(image, options.quantisation.as_ref(), timings)
+                .estimate_within(image, within, options.quantisation.as_ref(), timings)
                 .map(|(map, _)| map)
         }
     }

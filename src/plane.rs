@@ -11,6 +11,15 @@ pub struct Plane {
     pub data: Vec<f32>,
 }
 
+/// A rectangle of pixels: `[x, x + width) × [y, y + height)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Rect {
+    pub x: usize,
+    pub y: usize,
+    pub width: usize,
+    pub height: usize,
+}
+
 impl Plane {
     /// A plane of zeros.
     pub fn new(width: usize, height: usize) -> Self {
@@ -117,6 +126,11 @@ impl Plane {
             height: h,
             data,
         }
+    }
+
+    /// [`Plane::crop`] to `r`.
+    pub fn crop_rect(&self, r: Rect) -> Plane {
+        self.crop(r.x, r.y, r.width, r.height)
     }
 
     /// Copy `src` into this plane with its top-left corner at `(x0, y0)`.

@@ -17,7 +17,7 @@
 //! Images up to [`TILE_ABOVE_PIXELS`] are never tiled (their results are exact).
 //! Deblurring uses the same tiling (`crate::apps::deblur_planes_tiled`), with its own sizes.
 
-use crate::plane::Plane;
+use crate::plane::{Plane, Rect};
 
 /// Images with more pixels than this are tiled (1152², ~1.3 MP): the default method's
 /// working set is about 1.1 kB per pixel, so an image of this size peaks at 1.4 GB
@@ -33,6 +33,11 @@ pub const TILE_CORE: usize = 1024;
 pub const TILE_CORE_FULL_EDGE_GRID: usize = 768;
 /// Margin estimated around every core and discarded.
 pub const TILE_MARGIN: usize = 64;
+/// The narrower margin of the likelihood feature and the RTF inside a tile (the edge maps use
+/// all of [`TILE_MARGIN`]): a core pixel's value depends on inputs up to the likelihood's
+/// half-window (20 px) plus the CRF's reach away; with 48 px the maps are those of 64 px
+/// (docs/DESIGN.md §11).
+pub const FEATURE_MARGIN: usize = 48;
 
 /// One tile: the rectangle to estimate (`outer`, core plus margin, clipped to the image) and
 /// where its core lies, in image and in tile coordinates.
@@ -57,6 +62,21 @@ impl Tile {
     /// The tile's core of a whole-image plane.
     pub fn core_of(&self, plane: &Plane) -> Plane {
         plane.crop(self.core_x, self.core_y, self.core_w, self.core_h)
+    }
+
+    /// The core grown by `margin` on every side, clipped to the outer rectangle, in the outer
+    /// rectangle's coordinates.
+    pub fn core_with_margin(&self, margin: usize) -> Rect {
+        let x0 = self.core_x.saturating_sub(margin).max(self.outer_x);
+        let y0 = self.core_y.saturating_sub(margin).max(self.outer_y);
+        let x1 = (self.core_x + self.core_w + margin).min(self.outer_x + self.outer_w);
+        let y1 = (self.core_y + self.core_h + margin).min(self.outer_y + self.outer_h);
+        Rect {
+            x: x0 - self.outer_x,
+            y: y0 - self.outer_y,
+            width: x1 - x0,
+            height: y1 - y0,
+        }
     }
 
     /// Copy the core of `result` (a plane of the outer rectangle's size) into `whole`.
@@ -99,24 +119,10 @@ pub fn tiles(width: usize, height: usize, core: usize, margin: usize) -> Vec<Til
     out
 }
 
-/// [`estimate_tiled`] on the tiles `wanted` accepts; the cores of the others are left at the
-/// map's lowest radius (their values are not used).
-pub fn estimate_tiled_where<E>(
-    image: &Plane,
-    core: usize,
-    margin: usize,
-    wanted: impl Fn(&Tile) -> bool,
-    mut estimate: impl FnMut(&Tile, &Plane) -> Result<Plane, E>,
-) -> Result<Plane, E> {
-    let planes = estimate_tiled_planes_where(image, core, margin, wanted, |t, outer| {
-        estimate(t, outer).map(|m| vec![m])
-    })?;
-    Ok(planes.into_iter().next().expect("one plane per tile"))
-}
-
-/// [`estimate_tiled_where`] for estimates of several planes (a map and its confidence): every
-/// tile returns the same number of planes, each assembled from the cores. Planes of skipped
-/// tiles are left at the map's lowest radius.
+/// [`estimate_tiled`] on the tiles `wanted` accepts, for estimates of several planes (a map
+/// and its confidence): every tile returns the same number of planes, each assembled from the
+/// cores; the planes of the other tiles are left at the map's lowest radius (their values are
+/// not used).
 pub fn estimate_tiled_planes_where<E>(
     image: &Plane,
     core: usize,
@@ -181,6 +187,23 @@ mod tests {
                 }
             }
             assert!(covered.iter().all(|&c| c == 1), "{w}x{h}");
+        }
+    }
+
+    #[test]
+    fn a_narrower_margin_grows_the_core_inside_the_outer_rectangle() {
+        for t in tiles(257, 129, 64, 9) {
+            let r = t.core_with_margin(4);
+            // In image coordinates: the core plus 4 px wherever the image allows it.
+            let (x0, y0) = (t.outer_x + r.x, t.outer_y + r.y);
+            assert_eq!(x0, t.core_x.saturating_sub(4));
+            assert_eq!(y0, t.core_y.saturating_sub(4));
+            assert_eq!(x0 + r.width, (t.core_x + t.core_w + 4).min(257));
+            assert_eq!(y0 + r.height, (t.core_y + t.core_h + 4).min(129));
+            // A margin wider than the outer one stops at the outer rectangle.
+            let wide = t.core_with_margin(20);
+            assert_eq!((wide.x, wide.y), (0, 0));
+            assert_eq!((wide.width, wide.height), (t.outer_w, t.outer_h));
         }
     }
 

@@ -3,7 +3,7 @@
 //! below the map's own error.
 
 use dme::internals::rtf::Model;
-use dme::internals::tiling::{estimate_tiled, TILE_MARGIN};
+use dme::internals::tiling::{estimate_tiled, FEATURE_MARGIN};
 use dme::Plane;
 use dme::Timings;
 
@@ -21,7 +21,7 @@ fn the_rtf_on_tiles_matches_the_whole_image() {
     let mut t = Timings::default();
     let whole = model.estimate(&img, &mut t).unwrap();
     // Small cores so that every pixel is near a tile border somewhere.
-    let tiled = estimate_tiled(&img, 100, TILE_MARGIN, |tile| {
+    let tiled = estimate_tiled(&img, 100, FEATURE_MARGIN, |tile| {
         model.estimate(tile, &mut Timings::default())
     })
     .unwrap();

@@ -113,10 +113,21 @@ pub struct LikelihoodConfig {
     /// those around them (DESIGN.md §2, "Curve lattice").
     #[serde(default = "LikelihoodConfig::every_pixel")]
     pub curve_step: usize,
-    /// Keep only the radii planes, not the relative log-likelihoods and spreads (the ML map
-    /// alone: at 50 MP those planes would hold 0.8 GB). Not part of a model.
+    /// Which planes of the feature are made. Not part of a model.
     #[serde(skip)]
-    pub radii_only: bool,
+    pub parts: FeatureParts,
+}
+
+/// The planes a [`Feature`] holds besides its radii.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FeatureParts {
+    /// Radii, relative log-likelihoods and spreads (the confidence cues read the spreads).
+    #[default]
+    All,
+    /// Radii and relative log-likelihoods: what the RTF reads.
+    NoSpread,
+    /// Radii alone: the ML map (at 50 MP the other planes would hold 0.8 GB).
+    RadiiOnly,
 }
 
 impl Default for LikelihoodConfig {
@@ -140,7 +151,7 @@ impl Default for LikelihoodConfig {
             // window, not from pixel to pixel, so the maps stay within ±0.005 px MAE at a third
             // of the cost (DESIGN.md §2).
             curve_step: 2,
-            radii_only: false,
+            parts: FeatureParts::All,
         }
     }
 }
@@ -347,10 +358,10 @@ pub fn compute_feature_banded(
     };
     let k = cfg.k;
     let mut radii_out = vec![Plane::new(w, h); k];
-    let (rels, spreads) = if cfg.radii_only {
-        (0, 0)
-    } else {
-        (k, SPREAD_NATS.len())
+    let (rels, spreads) = match cfg.parts {
+        FeatureParts::All => (k, SPREAD_NATS.len()),
+        FeatureParts::NoSpread => (k, 0),
+        FeatureParts::RadiiOnly => (0, 0),
     };
     let mut rel_out = vec![Plane::new(w, h); rels];
     let mut spread_out = vec![Plane::new(w, h); spreads];
@@ -428,7 +439,7 @@ pub fn compute_feature_banded(
                     .into_par_iter()
                     .map_init(new_scratch, |scratch, r| {
                         let whiten = inv_variance.as_ref().map(|v| v.row(y0 + r));
-                        let mut out = RowFeature::new(w, k);
+                        let mut out = RowFeature::new(w, k, rels > 0, spreads > 0);
                         row_curves(&ctx, &passes, r, &all_columns, whiten, scratch, |x, c| {
                             out.set(x, c, &radii, k)
                         });
@@ -488,7 +499,7 @@ pub fn compute_feature_banded(
                                 );
                                 between
                             };
-                            let mut out = RowFeature::new(w, k);
+                            let mut out = RowFeature::new(w, k, rels > 0, spreads > 0);
                             for (x, &(kx, wx)) in column_weights.iter().enumerate() {
                                 let own = &row[kx * n_radii..(kx + 1) * n_radii];
                                 if wx == 0.0 {
@@ -601,8 +612,10 @@ impl RowScratch {
     }
 }
 
-/// K radii and K relative log-likelihoods for one image row, channel-major.
+/// K radii, and when asked K relative log-likelihoods and the spreads, for one image row,
+/// channel-major.
 struct RowFeature {
+    width: usize,
     radii: Vec<f32>,
     rel: Vec<f32>,
     spread: Vec<f32>,
@@ -610,11 +623,16 @@ struct RowFeature {
 }
 
 impl RowFeature {
-    fn new(w: usize, k: usize) -> RowFeature {
+    fn new(w: usize, k: usize, rel: bool, spread: bool) -> RowFeature {
         RowFeature {
+            width: w,
             radii: vec![0f32; w * k],
-            rel: vec![0f32; w * k],
-            spread: vec![0f32; w * SPREAD_NATS.len()],
+            rel: if rel { vec![0f32; w * k] } else { Vec::new() },
+            spread: if spread {
+                vec![0f32; w * SPREAD_NATS.len()]
+            } else {
+                Vec::new()
+            },
             maxima: Vec::with_capacity(k + 1),
         }
     }
@@ -622,12 +640,19 @@ impl RowFeature {
     /// The feature of pixel `x` from its curve.
     #[inline]
     fn set(&mut self, x: usize, curve: &[f32], radii: &[f32], k: usize) {
-        let w = self.spread.len() / SPREAD_NATS.len();
+        let w = self.width;
         curve::k_maxima(curve, radii, k, &mut self.maxima);
         let best = self.maxima[0].1;
-        for (c, &(rad, ll)) in self.maxima.iter().enumerate() {
+        for (c, &(rad, _)) in self.maxima.iter().enumerate() {
             self.radii[c * w + x] = rad;
-            self.rel[c * w + x] = ll - best;
+        }
+        if !self.rel.is_empty() {
+            for (c, &(_, ll)) in self.maxima.iter().enumerate() {
+                self.rel[c * w + x] = ll - best;
+            }
+        }
+        if self.spread.is_empty() {
+            return;
         }
         let floors = SPREAD_NATS.map(|nats| best - nats);
         let spreads = curve::spreads(curve, radii, self.maxima[0].0, floors);

@@ -261,6 +261,34 @@ fn banded_processing_matches_a_single_band() {
 }
 
 #[test]
+fn a_feature_without_some_planes_has_the_same_others() {
+    // The planes a caller does not ask for are not computed; the rest are the same values.
+    let img = blur_uniform(&sharp_scene(64, 80, 5), 2.0);
+    for curve_step in [1, 2] {
+        let cfg = |parts| LikelihoodConfig {
+            k: 3,
+            window: 21,
+            curve_step,
+            parts,
+            ..Default::default()
+        };
+        let feature = |parts| compute_feature(&img, &cfg(parts), &mut Timings::default()).unwrap();
+        let all = feature(FeatureParts::All);
+        assert_eq!(
+            (all.rel_loglik.len(), all.spread.len()),
+            (3, SPREAD_NATS.len())
+        );
+        let no_spread = feature(FeatureParts::NoSpread);
+        assert_eq!(no_spread.radii, all.radii);
+        assert_eq!(no_spread.rel_loglik, all.rel_loglik);
+        assert!(no_spread.spread.is_empty());
+        let radii = feature(FeatureParts::RadiiOnly);
+        assert_eq!(radii.radii, all.radii);
+        assert!(radii.rel_loglik.is_empty() && radii.spread.is_empty());
+    }
+}
+
+#[test]
 fn a_curve_lattice_reads_its_own_pixels_exactly_and_interpolates_the_rest_closely() {
     // Odd sides, so the last row and column join the lattice between its regular positions.
     let (w, h) = (61, 53);

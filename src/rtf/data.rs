@@ -41,38 +41,52 @@ impl BaseInputs {
         quant: Option<&crate::likelihood::nlf::Quantisation>,
         timings: &mut Timings,
     ) -> Result<BaseInputs> {
-        Self::compute_with_spread(image, cfg, quant, timings).map(|(base, _)| base)
+        Self::compute_with_spread(image, None, false, cfg, quant, timings).map(|(base, _)| base)
     }
 
-    /// [`BaseInputs::compute_rounded`], also returning the likelihood's spread planes
-    /// ([`crate::likelihood::Feature::spread`]).
+    /// [`BaseInputs::compute_rounded`] of the pixels `within` `image` (all of them when
+    /// `None`), also returning the likelihood's spread planes
+    /// ([`crate::likelihood::Feature::spread`]) when `spread` asks for them (the RTF does not
+    /// read them; without them they are not computed). The likelihood and the local statistics
+    /// read only that part of the image (they are local), the edge maps the whole of it (their
+    /// propagation is global): a tile's margin for the edges can be wider than for the rest
+    /// (docs/DESIGN.md §11).
     pub fn compute_with_spread(
         image: &Plane,
+        within: Option<crate::plane::Rect>,
+        spread: bool,
         cfg: &RtfConfig,
         quant: Option<&crate::likelihood::nlf::Quantisation>,
         timings: &mut Timings,
     ) -> Result<(BaseInputs, Vec<Plane>)> {
+        let part = within.map(|r| image.crop_rect(r));
+        let local = part.as_ref().unwrap_or(image);
         // The edge maps and the local statistics do not depend on the feature: the branches
         // run side by side.
         let mut side_timings = Timings::default();
-        let (feature, (edge, stats)) = rayon::join(
-            || crate::likelihood::compute_feature_rounded(image, &cfg.likelihood, quant, timings),
-            || {
-                let edge = if cfg.basis.uses_edges() {
-                    side_timings.time("edge", || crate::edge::all_bases(image, &cfg.edge).to_vec())
-                } else {
-                    Vec::new()
-                };
-                let stats = if cfg.channels.local_stats {
-                    side_timings.time("rtf-stats", || {
-                        local_stats(image, cfg.channels.stats_window)
-                    })
-                } else {
-                    Vec::new()
-                };
-                (edge, stats)
-            },
-        );
+        let side = || {
+            let edge = if cfg.basis.uses_edges() {
+                side_timings.time("edge", || {
+                    let maps = crate::edge::all_bases(image, &cfg.edge);
+                    match within {
+                        Some(r) => maps.iter().map(|m| m.crop_rect(r)).collect(),
+                        None => maps.to_vec(),
+                    }
+                })
+            } else {
+                Vec::new()
+            };
+            let stats = if cfg.channels.local_stats {
+                side_timings.time("rtf-stats", || {
+                    local_stats(local, cfg.channels.stats_window)
+                })
+            } else {
+                Vec::new()
+            };
+            (edge, stats)
+        };
+        let (feature, (edge, stats)) =
+            rayon::join(|| Self::feature(local, spread, cfg, quant, timings), side);
         timings.merge(&side_timings);
         let feature = feature?;
         Ok((
@@ -84,6 +98,26 @@ impl BaseInputs {
             },
             feature.spread,
         ))
+    }
+
+    /// The likelihood feature of `image` the model reads (with the spread planes when `spread`
+    /// asks for them).
+    pub fn feature(
+        image: &Plane,
+        spread: bool,
+        cfg: &RtfConfig,
+        quant: Option<&crate::likelihood::nlf::Quantisation>,
+        timings: &mut Timings,
+    ) -> Result<crate::likelihood::Feature> {
+        let likelihood = crate::likelihood::LikelihoodConfig {
+            parts: if spread {
+                crate::likelihood::FeatureParts::All
+            } else {
+                crate::likelihood::FeatureParts::NoSpread
+            },
+            ..cfg.likelihood.clone()
+        };
+        crate::likelihood::compute_feature_rounded(image, &likelihood, quant, timings)
     }
 
     /// Inputs from given feature planes only (no statistics, no edge maps): for tests and for

@@ -175,15 +175,29 @@ impl Model {
         quant: Option<&crate::likelihood::nlf::Quantisation>,
         timings: &mut Timings,
     ) -> Result<(Plane, Vec<SolveStats>)> {
+        self.estimate_within(image, None, quant, timings)
+    }
+
+    /// [`Model::estimate_with_stats`] of the pixels `within` `image` (see
+    /// [`BaseInputs::compute_with_spread`]): the map has the rectangle's size.
+    pub fn estimate_within(
+        &self,
+        image: &Plane,
+        within: Option<crate::plane::Rect>,
+        quant: Option<&crate::likelihood::nlf::Quantisation>,
+        timings: &mut Timings,
+    ) -> Result<(Plane, Vec<SolveStats>)> {
+        let (width, height) = within.map_or((image.width, image.height), |r| (r.width, r.height));
         let min = crate::likelihood::MIN_SIDE;
-        if image.width < min || image.height < min {
+        if width < min || height < min {
             return Err(DmeError::ImageSize {
-                width: image.width,
-                height: image.height,
+                width,
+                height,
                 message: format!("too small: the likelihood needs at least {min}×{min} pixels"),
             });
         }
-        let base = BaseInputs::compute_rounded(image, &self.config, quant, timings)?;
+        let (base, _) =
+            BaseInputs::compute_with_spread(image, within, false, &self.config, quant, timings)?;
         Ok(timings.time("rtf", || self.predict_base(&base)))
     }
 
