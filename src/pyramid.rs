@@ -24,6 +24,8 @@
 //! by the same factor, by bilinear interpolation refined with a guided filter on the
 //! photograph (so the map's edges follow the image's).
 
+use rayon::prelude::*;
+
 use crate::error::Result;
 use crate::plane::Plane;
 
@@ -185,38 +187,50 @@ pub struct LevelReport {
     pub needed: f64,
 }
 
-/// The mean of every 2×2 block (a last odd row or column averages with itself).
+/// The mean of every 2×2 block (a last odd row or column averages with itself). Rows in
+/// parallel: at 50 MP this runs while no other work does.
 pub fn downscale_half(p: &Plane) -> Plane {
     let (w, h) = (p.width.div_ceil(2), p.height.div_ceil(2));
-    Plane::from_fn(w, h, |x, y| {
-        let (x0, y0) = (2 * x, 2 * y);
-        let (x1, y1) = ((x0 + 1).min(p.width - 1), (y0 + 1).min(p.height - 1));
-        0.25 * (p.get(x0, y0) + p.get(x1, y0) + p.get(x0, y1) + p.get(x1, y1))
-    })
+    let mut out = Plane::new(w, h);
+    out.data
+        .par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            let y0 = 2 * y;
+            let (r0, r1) = (p.row(y0), p.row((y0 + 1).min(p.height - 1)));
+            for (x, v) in row.iter_mut().enumerate() {
+                let (x0, x1) = (2 * x, (2 * x + 1).min(p.width - 1));
+                *v = 0.25 * (r0[x0] + r0[x1] + r1[x0] + r1[x1]);
+            }
+        });
+    out
 }
 
-/// Bilinear resampling to `width × height`, pixel centres aligned (edges clamped).
+/// Bilinear resampling to `width × height`, pixel centres aligned (edges clamped). Rows in
+/// parallel, as [`downscale_half`].
 pub fn resample(p: &Plane, width: usize, height: usize) -> Plane {
     let (sx, sy) = (
         p.width as f32 / width as f32,
         p.height as f32 / height as f32,
     );
     let mut out = Plane::new(width, height);
-    for y in 0..height {
-        let fy = ((y as f32 + 0.5) * sy - 0.5).clamp(0.0, (p.height - 1) as f32);
-        let (y0, ty) = (fy.floor() as usize, fy - fy.floor());
-        let y1 = (y0 + 1).min(p.height - 1);
-        let (r0, r1) = (p.row(y0), p.row(y1));
-        let row = out.row_mut(y);
-        for (x, v) in row.iter_mut().enumerate() {
-            let fx = ((x as f32 + 0.5) * sx - 0.5).clamp(0.0, (p.width - 1) as f32);
-            let (x0, tx) = (fx.floor() as usize, fx - fx.floor());
-            let x1 = (x0 + 1).min(p.width - 1);
-            let top = r0[x0] + tx * (r0[x1] - r0[x0]);
-            let bottom = r1[x0] + tx * (r1[x1] - r1[x0]);
-            *v = top + ty * (bottom - top);
-        }
-    }
+    out.data
+        .par_chunks_mut(width.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            let fy = ((y as f32 + 0.5) * sy - 0.5).clamp(0.0, (p.height - 1) as f32);
+            let (y0, ty) = (fy.floor() as usize, fy - fy.floor());
+            let y1 = (y0 + 1).min(p.height - 1);
+            let (r0, r1) = (p.row(y0), p.row(y1));
+            for (x, v) in row.iter_mut().enumerate() {
+                let fx = ((x as f32 + 0.5) * sx - 0.5).clamp(0.0, (p.width - 1) as f32);
+                let (x0, tx) = (fx.floor() as usize, fx - fx.floor());
+                let x1 = (x0 + 1).min(p.width - 1);
+                let top = r0[x0] + tx * (r0[x1] - r0[x0]);
+                let bottom = r1[x0] + tx * (r1[x1] - r1[x0]);
+                *v = top + ty * (bottom - top);
+            }
+        });
     out
 }
 
