@@ -465,21 +465,36 @@ pub fn estimate_pyramid_with_confidence<E: From<crate::error::DmeError>>(
         drop(needed);
         // Per pixel: the weight of level k's reading, and the evidence of the result, blended
         // into the coarser planes in place (at 24 MP each plane is 96 MB).
-        let ((mut map, mut ev), mut conf) = (coarse_planes(), coarse_conf());
-        for i in 0..level.len() {
-            let (c, e, f) = (map.data[i], ev.data[i], fine.data[i]);
-            let (w, next) = if settled(c, e) {
+        // In parallel (at 24 MP this ran with the other core idle): the confidence first, while
+        // the map and evidence are still the coarser ones its weights are read from.
+        let blend = |c: f32, e: f32, f: f32| {
+            if settled(c, e) {
                 (0.0, 1.0)
             } else {
                 let wc = e * coarse_weight(c);
                 (1.0 - wc, (1.0 - wc) * fine_weight(f).max(e) + wc * e)
-            };
-            map.data[i] = w * f + (1.0 - w) * c;
-            ev.data[i] = next;
-            for (cc, fc) in conf.iter_mut().zip(&fine_conf) {
-                cc.data[i] = w * fc.data[i] + (1.0 - w) * cc.data[i];
             }
+        };
+        let ((mut map, mut ev), mut conf) = (coarse_planes(), coarse_conf());
+        for (cc, fc) in conf.iter_mut().zip(&fine_conf) {
+            cc.data
+                .par_iter_mut()
+                .zip(&fc.data)
+                .zip(map.data.par_iter().zip(&ev.data).zip(&fine.data))
+                .for_each(|((cc, &fc), ((&c, &e), &f))| {
+                    let (w, _) = blend(c, e, f);
+                    *cc = w * fc + (1.0 - w) * *cc;
+                });
         }
+        map.data
+            .par_iter_mut()
+            .zip(&mut ev.data)
+            .zip(&fine.data)
+            .for_each(|((c, e), &f)| {
+                let (w, next) = blend(*c, *e, f);
+                *c = w * f + (1.0 - w) * *c;
+                *e = next;
+            });
         fused = map;
         evidence = ev;
         confidence = conf;
