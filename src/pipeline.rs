@@ -327,33 +327,23 @@ fn estimate_level(
         },
         |tile, outer| {
             // The model methods read their feature on a narrower margin than the edge maps.
-            if !method.needs_model() {
-                let e = estimate_whole(outer, None, method, &tile_options, model, timings)?;
-                advance(tile.core_w * tile.core_h);
-                return Ok(std::iter::once(e.map).chain(e.confidence).collect());
-            }
-            let rect = tile.core_with_margin(tiling::FEATURE_MARGIN);
+            let within = method
+                .needs_model()
+                .then(|| tile.core_with_margin(tiling::FEATURE_MARGIN));
             let e = estimate_whole(
                 outer,
-                Some(rect),
+                within,
                 method,
                 &tile_options,
                 tile_model.as_ref().or(model),
                 timings,
             )?;
-            // Back at the outer rectangle's size, where the tiles' cores are pasted from (the
-            // rest is never read).
-            let at_outer = |p: Plane| {
-                let mut full = Plane::new(outer.width, outer.height);
-                full.paste(&p, rect.x, rect.y);
-                full
-            };
-            let e = Planes {
-                map: at_outer(e.map),
-                confidence: e.confidence.into_iter().map(at_outer).collect(),
-            };
             advance(tile.core_w * tile.core_h);
-            Ok(std::iter::once(e.map).chain(e.confidence).collect())
+            let covered = within.unwrap_or_else(|| tile.core_with_margin(tiling::TILE_MARGIN));
+            Ok((
+                std::iter::once(e.map).chain(e.confidence).collect(),
+                covered,
+            ))
         },
     )?;
     let mut planes = planes.into_iter();

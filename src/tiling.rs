@@ -79,6 +79,18 @@ impl Tile {
         }
     }
 
+    /// The same core with `r` (in this tile's outer coordinates, as
+    /// [`Tile::core_with_margin`] gives it) as its outer rectangle.
+    pub fn within(&self, r: Rect) -> Tile {
+        Tile {
+            outer_x: self.outer_x + r.x,
+            outer_y: self.outer_y + r.y,
+            outer_w: r.width,
+            outer_h: r.height,
+            ..*self
+        }
+    }
+
     /// Copy the core of `result` (a plane of the outer rectangle's size) into `whole`.
     pub fn paste_core(&self, result: &Plane, whole: &mut Plane) {
         let inner = result.crop(
@@ -122,13 +134,14 @@ pub fn tiles(width: usize, height: usize, core: usize, margin: usize) -> Vec<Til
 /// [`estimate_tiled`] on the tiles `wanted` accepts, for estimates of several planes (a map
 /// and its confidence): every tile returns the same number of planes, each assembled from the
 /// cores; the planes of the other tiles are left at the map's lowest radius (their values are
-/// not used).
+/// not used). `estimate` returns the planes and the part of the outer rectangle they cover
+/// (one that holds the core).
 pub fn estimate_tiled_planes_where<E>(
     image: &Plane,
     core: usize,
     margin: usize,
     wanted: impl Fn(&Tile) -> bool,
-    mut estimate: impl FnMut(&Tile, &Plane) -> Result<Vec<Plane>, E>,
+    mut estimate: impl FnMut(&Tile, &Plane) -> Result<(Vec<Plane>, Rect), E>,
 ) -> Result<Vec<Plane>, E> {
     let blank = || Plane::filled(image.width, image.height, crate::imageio::MIN_MAP_RADIUS);
     let mut whole: Vec<Plane> = Vec::new();
@@ -136,12 +149,12 @@ pub fn estimate_tiled_planes_where<E>(
         if !wanted(&t) {
             continue;
         }
-        let planes = estimate(&t, &t.outer_of(image))?;
+        let (planes, covered) = estimate(&t, &t.outer_of(image))?;
         if whole.is_empty() {
             whole = planes.iter().map(|_| blank()).collect();
         }
         for (p, w) in planes.iter().zip(whole.iter_mut()) {
-            t.paste_core(p, w);
+            t.within(covered).paste_core(p, w);
         }
     }
     if whole.is_empty() {

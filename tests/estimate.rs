@@ -477,16 +477,9 @@ fn info_read_by_a_pipe_that_closes_early_ends_quietly() {
     let map = dir.path().join("m.exr");
     assert!(estimate(&input, &map, &["--method", "ml"]).status.success());
     // Far more than a pipe holds, so the writes meet the closed end (`dme info … | head`).
-    let mut child = crate::util::dme()
-        .arg("info")
-        .args(std::iter::repeat_n(&map, 2000))
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    drop(child.stdout.take());
-    let o = child.wait_with_output().unwrap();
-    let err = stderr(&o);
-    assert!(!err.contains("panicked"), "{err}");
-    assert!(o.status.success(), "{err}");
+    crate::util::run_with_stdout_closed(
+        crate::util::dme()
+            .arg("info")
+            .args(std::iter::repeat_n(&map, 2000)),
+    );
 }

@@ -260,24 +260,17 @@ fn eval_read_by_a_pipe_that_closes_early_still_writes_its_json() {
     tiny_set(&set);
     let json = tmp.path().join("r.json");
     // `dme eval … --json r.json | head -1`: the reader goes before the tables are printed.
-    let mut child = crate::util::dme()
-        .args([
-            "eval",
-            "--dataset",
-            set.to_str().unwrap(),
-            "--methods",
-            "ml",
-        ])
-        .args(["--window", "21", "--json", json.to_str().unwrap()])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    drop(child.stdout.take());
-    let o = child.wait_with_output().unwrap();
-    let err = stderr(&o);
-    assert!(!err.contains("panicked"), "{err}");
-    assert!(o.status.success(), "{err}");
+    crate::util::run_with_stdout_closed(
+        crate::util::dme()
+            .args([
+                "eval",
+                "--dataset",
+                set.to_str().unwrap(),
+                "--methods",
+                "ml",
+            ])
+            .args(["--window", "21", "--json", json.to_str().unwrap()]),
+    );
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(v["images"].as_array().unwrap().len(), 3);
 }

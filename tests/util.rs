@@ -11,6 +11,23 @@ pub fn run(args: &[&str]) -> Output {
     dme().args(args).output().expect("run dme")
 }
 
+/// Run `command` with its standard output read by nobody: the pipe is closed before it writes
+/// (`dme … | head`). Checks that it neither panicked nor failed, and returns its output.
+pub fn run_with_stdout_closed(command: &mut Command) -> Output {
+    use std::process::Stdio;
+    let mut child = command
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let err = stderr(&o);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(o.status.success(), "{err}");
+    o
+}
+
 /// `dme estimate INPUT -o OUT EXTRA…`.
 pub fn estimate(input: &Path, out: &Path, extra: &[&str]) -> Output {
     dme()

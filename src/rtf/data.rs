@@ -102,7 +102,7 @@ impl BaseInputs {
 
     /// The likelihood feature of `image` the model reads (with the spread planes when `spread`
     /// asks for them).
-    pub fn feature(
+    fn feature(
         image: &Plane,
         spread: bool,
         cfg: &RtfConfig,
