@@ -25,7 +25,8 @@ fn collection(dir: &Path, n: usize) -> Vec<PathBuf> {
 }
 
 fn maps_under(dir: &Path) -> Vec<PathBuf> {
-    crate::util::tree(dir).into_iter().map(|(p, _)| p).collect()
+    // Polled while shards write: the listing reads no file, which one may rename meanwhile.
+    crate::util::files_under(dir)
 }
 
 #[test]
