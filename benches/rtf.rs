@@ -81,6 +81,7 @@ fn inputs_seeded(size: usize, seed: u64) -> BaseInputs {
         rel_loglik: (0..k).map(|_| plane(-3.0, 3.0)).collect(),
         stats: vec![plane(-6.0, 4.0), plane(0.0, 0.3)],
         edge: Vec::new(),
+        noise: Vec::new(),
     }
 }
 
@@ -138,7 +139,7 @@ fn training_images(model: &Model, layout: &FactorLayout) -> Vec<ImageState> {
         .map(|i| {
             let base = inputs_seeded(240, 11 + i);
             let truth: Vec<f32> = base.radii[0].data.iter().map(|r| 0.8 * r + 0.4).collect();
-            ImageState::new(data::stage_inputs(&base, None, cfg), truth, trees)
+            ImageState::new(data::stage_inputs(&base, 0, None, cfg), truth, trees)
         })
         .collect();
     let params: Vec<Vec<f32>> = trees.iter().map(|t| t.params.clone()).collect();

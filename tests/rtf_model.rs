@@ -63,7 +63,7 @@ fn tiny_data() -> (Vec<TrainSample>, Vec<TrainSample>) {
 
 fn train_tiny(cfg: &RtfConfig) -> (Model, rtf::TrainReport) {
     let (train, val) = tiny_data();
-    rtf::train(cfg, &train, &val, &mut |_| {}).expect("training succeeds")
+    rtf::train(cfg, train, val, &mut |_| {}).expect("training succeeds")
 }
 
 #[test]
@@ -196,7 +196,8 @@ fn a_stage_stacked_on_a_model_keeps_it_and_learns_from_its_predictions() {
         ..cfg.clone()
     };
     let (model, report) =
-        rtf::train_on_top(&base, &on_top, &fresh, &val, &mut |_| {}).expect("stacking succeeds");
+        rtf::train_on_top(&base, &on_top, fresh.clone(), val.clone(), &mut |_| {})
+            .expect("stacking succeeds");
     assert_eq!(model.stages.len(), 2);
     assert_eq!(
         model.stages[0], base.stages[0],
@@ -223,9 +224,10 @@ fn a_stage_stacked_on_a_model_keeps_it_and_learns_from_its_predictions() {
     // Stacking needs the model's own configuration and more stages than it has.
     let mut other = on_top.clone();
     other.connectivity = 5;
-    let err = rtf::train_on_top(&base, &other, &fresh, &val, &mut |_| {}).unwrap_err();
+    let err =
+        rtf::train_on_top(&base, &other, fresh.clone(), val.clone(), &mut |_| {}).unwrap_err();
     assert!(err.to_string().contains("configuration"), "{err}");
-    let err = rtf::train_on_top(&base, &cfg, &fresh, &val, &mut |_| {}).unwrap_err();
+    let err = rtf::train_on_top(&base, &cfg, fresh.clone(), val.clone(), &mut |_| {}).unwrap_err();
     assert!(err.to_string().contains("--stages 2"), "{err}");
 }
 
@@ -246,6 +248,7 @@ fn embedded_rtf_model_decodes_and_predicts_a_valid_map() {
             Plane::filled(size, size, 0.05),
         ],
         edge: Vec::new(),
+        noise: Vec::new(),
     };
     let (map, stats) = model.predict_base(&base);
     assert_eq!((map.width, map.height), (size, size));

@@ -23,6 +23,21 @@ fn dme() -> Command {
     c
 }
 
+/// `dme train ARGS --on-top-of BASE --dataset SET -o OUT`.
+fn train_on_top(args: &[&str], base: &Path, set: &Path, out: &Path) -> std::process::Output {
+    dme()
+        .arg("train")
+        .args(args)
+        .arg("--on-top-of")
+        .arg(base)
+        .arg("--dataset")
+        .arg(set)
+        .arg("-o")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
 /// Four 48×48 images of uniform blur (textured stripes) with their ground truth, in `dir`
 /// (created).
 fn tiny_dataset(dir: &Path) {
@@ -100,15 +115,7 @@ fn train_writes_a_loadable_model_and_caches_features() {
 
     // One more stage on top of it (a real run would use a fresh dataset).
     let two = dir.path().join("two.rtf");
-    let o = dme()
-        .args(["train", "--depth", "1", "--on-top-of"])
-        .arg(&out)
-        .arg("--dataset")
-        .arg(&set)
-        .arg("-o")
-        .arg(&two)
-        .output()
-        .unwrap();
+    let o = train_on_top(&["--depth", "1"], &out, &set, &two);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("stage 1 (given)"), "{err}");
@@ -116,19 +123,37 @@ fn train_writes_a_loadable_model_and_caches_features() {
     assert_eq!(stacked.stages.len(), 2);
     assert_eq!(stacked.stages[0], model.stages[0]);
     assert_eq!(stacked.config.stages, 2);
-    // The configuration comes from the model: a preset beside it is refused.
-    let o = dme()
-        .args(["train", "--preset", "paper", "--on-top-of"])
-        .arg(&out)
-        .arg("--dataset")
-        .arg(&set)
-        .arg("-o")
-        .arg(dir.path().join("never.rtf"))
-        .output()
+
+    // Its second stage trained anew, reading the noise channels: the first stays as it was.
+    let noisy = dir.path().join("noisy.rtf");
+    let renew = ["--depth", "1", "--noise-channels", "--keep-stages", "1"];
+    let o = train_on_top(&renew, &two, &set, &noisy);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let renewed = dme::internals::rtf::Model::load(&noisy).unwrap();
+    assert_eq!(renewed.stages.len(), 2);
+    assert_eq!(renewed.stages[0], model.stages[0]);
+    assert_eq!(renewed.config.channels.noise_from_stage, Some(1));
+    let image = Plane::from_fn(48, 48, |x, y| 0.3 + 0.4 * (((x + 2 * y) / 3) % 2) as f32);
+    let map = renewed
+        .estimate(&image, &mut dme::Timings::default())
         .unwrap();
+    assert!(map
+        .data
+        .iter()
+        .all(|v| v.is_finite() && (0.5..=6.0).contains(v)));
+    let never = dir.path().join("never.rtf");
+    let o = train_on_top(&["--keep-stages", "3"], &two, &set, &never);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("--keep-stages 3"),
+        "{err}"
+    );
+    // The configuration comes from the model: a preset beside it is refused.
+    let o = train_on_top(&["--preset", "paper"], &out, &set, &never);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--preset"));
-    assert!(!dir.path().join("never.rtf").exists());
+    assert!(!never.exists());
 }
 
 #[test]

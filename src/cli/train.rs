@@ -52,6 +52,14 @@ pub struct Args {
     /// Manifest split for validation (default: hold out some training images).
     #[arg(long, default_value = "val")]
     val_split: String,
+    /// With --on-top-of: keep only the model's first N stages and train the rest anew.
+    #[arg(long, value_name = "N", requires = "on_top_of")]
+    keep_stages: Option<usize>,
+    /// The new stages also read the image's noise: its log noise variance and the log ratio
+    /// of the local gradient energy to it (with --on-top-of, the given stages keep their
+    /// channels).
+    #[arg(long)]
+    noise_channels: bool,
     /// Use at most this many training images (in manifest order).
     #[arg(long)]
     max_images: Option<usize>,
@@ -79,11 +87,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     dme::internals::imageio::check_output_path(&args.output)?;
     guard.check_output(&args.output, "model")?;
-    let base = args
+    let mut base = args
         .on_top_of
         .as_ref()
         .map(|p| rtf::Model::load(p))
         .transpose()?;
+    if let (Some(model), Some(keep)) = (base.as_mut(), args.keep_stages) {
+        if keep == 0 || keep > model.stages.len() {
+            bail!(
+                "--keep-stages {keep}: the model has {} stage(s); keep 1 to {0}",
+                model.stages.len()
+            );
+        }
+        model.stages.truncate(keep);
+        model.config.stages = keep;
+    }
     let mut cfg = match (&base, &args.config) {
         (Some(base), _) => rtf::RtfConfig {
             stages: base.stages.len() + 1,
@@ -104,6 +122,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(s) = args.stages {
         cfg.stages = s;
+    }
+    if args.noise_channels && cfg.channels.noise_from_stage.is_none() {
+        cfg.channels.noise_from_stage = Some(base.as_ref().map_or(0, |b| b.stages.len()));
     }
     if let Some(d) = args.depth {
         cfg.train.depth = d;
@@ -180,10 +201,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         })
         .collect::<anyhow::Result<_>>()?;
     bar.finish_and_clear();
-    let (train, val) = samples.split_at(train_entries.len());
+    let mut train = samples;
+    let val = train.split_off(train_entries.len());
     eprintln!(
         "features of {} images in {:.1} s; training on {} images, validating on {}",
-        samples.len(),
+        train.len() + val.len(),
         start.elapsed().as_secs_f64(),
         train.len(),
         val.len()

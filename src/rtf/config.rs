@@ -55,6 +55,20 @@ pub struct ChannelConfig {
     pub basis_maps: bool,
     /// Window (odd) of the local statistics.
     pub stats_window: usize,
+    /// From this stage on, two channels of the image's noise: the log noise variance the
+    /// likelihood's window sees and the log ratio of the local gradient energy to it, so a
+    /// stage can treat a noisy photograph unlike a clean one (docs/DESIGN.md §5). `None` in
+    /// models trained without them; they come after every other channel, so the stages before
+    /// keep theirs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_from_stage: Option<usize>,
+}
+
+impl ChannelConfig {
+    /// Whether stage `stage` reads the noise channels.
+    pub fn noise_at(&self, stage: usize) -> bool {
+        self.noise_from_stage.is_some_and(|s| stage >= s)
+    }
 }
 
 impl Default for ChannelConfig {
@@ -64,6 +78,7 @@ impl Default for ChannelConfig {
             local_stats: true,
             basis_maps: true,
             stats_window: 7,
+            noise_from_stage: None,
         }
     }
 }
@@ -292,6 +307,14 @@ impl RtfConfig {
                 "channels.stats_window = {stats} must be odd"
             )));
         }
+        if let Some(s) = self.channels.noise_from_stage {
+            if s >= self.stages {
+                return Err(DmeError::Config(format!(
+                    "channels.noise_from_stage = {s} must name one of the {} stages",
+                    self.stages
+                )));
+            }
+        }
         let t = &self.train;
         in_range("train.depth", t.depth, 0, 16)?;
         in_range("train.candidates", t.candidates, 1, 8192)?;
@@ -392,5 +415,20 @@ mod tests {
         let mut want = Preset::Default.config();
         want.train.depth = 4;
         assert_eq!(cfg, want);
+    }
+
+    #[test]
+    fn noise_channels_start_at_an_existing_stage_and_stay_out_of_older_headers() {
+        let mut cfg = Preset::Default.config();
+        cfg.stages = 2;
+        assert!(!serde_json::to_string(&cfg)
+            .unwrap()
+            .contains("noise_from_stage"));
+        cfg.channels.noise_from_stage = Some(1);
+        cfg.validate().unwrap();
+        assert!(!cfg.channels.noise_at(0) && cfg.channels.noise_at(1));
+        cfg.channels.noise_from_stage = Some(2);
+        let err = cfg.validate().unwrap_err().to_string();
+        assert!(err.contains("noise_from_stage = 2"), "{err}");
     }
 }

@@ -19,6 +19,8 @@ pub struct BaseInputs {
     pub stats: Vec<Plane>,
     /// The edge-based estimates (basis `Edge`); empty otherwise.
     pub edge: Vec<Plane>,
+    /// The noise channels ([`noise_channels`]); empty when no stage reads them.
+    pub noise: Vec<Plane>,
 }
 
 impl BaseInputs {
@@ -83,9 +85,14 @@ impl BaseInputs {
             } else {
                 Vec::new()
             };
-            (edge, stats)
+            let noise = if cfg.channels.noise_from_stage.is_some() {
+                side_timings.time("rtf-stats", || noise_channels(local, &stats, cfg, quant))
+            } else {
+                Vec::new()
+            };
+            (edge, stats, noise)
         };
-        let (feature, (edge, stats)) =
+        let (feature, (edge, stats, noise)) =
             rayon::join(|| Self::feature(local, spread, cfg, quant, timings), side);
         timings.merge(&side_timings);
         let feature = feature?;
@@ -95,6 +102,7 @@ impl BaseInputs {
                 rel_loglik: feature.rel_loglik,
                 stats,
                 edge,
+                noise,
             },
             feature.spread,
         ))
@@ -128,13 +136,20 @@ impl BaseInputs {
             rel_loglik,
             stats: Vec::new(),
             edge: Vec::new(),
+            noise: Vec::new(),
         }
     }
 
     /// Serialise (for the on-disk feature cache).
     pub fn to_bytes(&self) -> Vec<u8> {
         let mut out = Vec::new();
-        for group in [&self.radii, &self.rel_loglik, &self.stats, &self.edge] {
+        for group in [
+            &self.radii,
+            &self.rel_loglik,
+            &self.stats,
+            &self.edge,
+            &self.noise,
+        ] {
             out.extend((group.len() as u32).to_le_bytes());
             for p in group.iter() {
                 out.extend((p.width as u32).to_le_bytes());
@@ -155,7 +170,7 @@ impl BaseInputs {
             Some(v)
         };
         let mut groups = Vec::new();
-        for _ in 0..4 {
+        for _ in 0..5 {
             let count = u32_at(&mut pos)? as usize;
             let mut planes = Vec::new();
             for _ in 0..count {
@@ -174,6 +189,7 @@ impl BaseInputs {
         if pos != bytes.len() || groups[0].is_empty() {
             return None;
         }
+        let noise = groups.pop()?;
         let edge = groups.pop()?;
         let stats = groups.pop()?;
         let rel_loglik = groups.pop()?;
@@ -183,6 +199,7 @@ impl BaseInputs {
             rel_loglik,
             stats,
             edge,
+            noise,
         })
     }
 }
@@ -205,8 +222,13 @@ pub fn basis_map_count(cfg: &RtfConfig, stage: usize) -> usize {
     own + usize::from(cfg.basis_prev_stage && stage > 0 && cfg.basis != BasisKind::One)
 }
 
-/// Assemble a stage's inputs; `prev` is the previous stage's prediction (stages ≥ 2).
-pub fn stage_inputs(base: &BaseInputs, prev: Option<&Plane>, cfg: &RtfConfig) -> StageInputs {
+/// Assemble stage `stage`'s inputs; `prev` is the previous stage's prediction (stages ≥ 2).
+pub fn stage_inputs(
+    base: &BaseInputs,
+    stage: usize,
+    prev: Option<&Plane>,
+    cfg: &RtfConfig,
+) -> StageInputs {
     let mut basis_maps: Vec<Plane> = match cfg.basis {
         BasisKind::One => Vec::new(),
         BasisKind::Feature => vec![base.radii[0].clone()],
@@ -231,6 +253,9 @@ pub fn stage_inputs(base: &BaseInputs, prev: Option<&Plane>, cfg: &RtfConfig) ->
     }
     if let Some(prev) = prev {
         channels.push(prev.clone());
+    }
+    if cfg.channels.noise_at(stage) {
+        channels.extend(base.noise.iter().cloned());
     }
     StageInputs {
         channels,
@@ -284,9 +309,56 @@ pub fn local_stats(image: &Plane, window: usize) -> Vec<Plane> {
     vec![energy, contrast]
 }
 
+/// The noise channels: log₁₀ of the noise variance each pixel's likelihood window sees (the
+/// camera noise-level function with the file's rounding, or the single σ² of the global
+/// model), and log₁₀ of the local gradient energy over that variance — about 0 where the
+/// gradients are noise alone. `stats` are the local statistics when computed (their energy is
+/// reused).
+pub fn noise_channels(
+    image: &Plane,
+    stats: &[Plane],
+    cfg: &RtfConfig,
+    quant: Option<&crate::likelihood::nlf::Quantisation>,
+) -> Vec<Plane> {
+    use crate::likelihood::{camera_noise_level, nlf, noise};
+    let lik = &cfg.likelihood;
+    let variance = match camera_noise_level(image, lik, quant) {
+        Some(level) => nlf::window_variance(image, &level, quant, lik.window),
+        None => {
+            let sigma = lik.noise_sigma.unwrap_or_else(|| {
+                noise::estimate_noise_sigma_of(image, quant.is_some_and(|q| q.jpeg))
+            });
+            let sigma = sigma.max(noise::FLOOR);
+            Plane::filled(image.width, image.height, sigma * sigma)
+        }
+    };
+    let log_variance = variance.map(|v| v.max(1e-12).log10());
+    let own;
+    let energy = match stats.first() {
+        Some(e) => e,
+        None => {
+            own = local_stats(image, cfg.channels.stats_window);
+            &own[0]
+        }
+    };
+    // A central difference of white noise of variance v has variance v/2 per axis, so noise
+    // alone gives an energy of v.
+    let snr = Plane::from_vec(
+        image.width,
+        image.height,
+        energy
+            .data
+            .iter()
+            .zip(&log_variance.data)
+            .map(|(e, v)| e - v)
+            .collect(),
+    );
+    vec![log_variance, snr]
+}
+
 /// Version of how base inputs are computed from their settings: bump it whenever the same
 /// settings would give different inputs, so cached ones are recomputed.
-const INPUTS_VERSION: u32 = 2;
+const INPUTS_VERSION: u32 = 3;
 
 /// The cache file of an image's base inputs under `cache_dir`: keyed by the settings that
 /// produce them and by the image file's content, so a replaced image is never read from a
@@ -306,6 +378,7 @@ pub fn cache_path(
         "basis": cfg.basis.uses_edges(),
         "stats": cfg.channels.local_stats,
         "window": cfg.channels.stats_window,
+        "noise": cfg.channels.noise_from_stage.is_some(),
     });
     let settings = crc32fast::hash(key.to_string().as_bytes());
     let mut content = crc32fast::Hasher::new();
@@ -379,6 +452,7 @@ pub fn channel_count(cfg: &RtfConfig, stage: usize) -> usize {
             0
         }
         + usize::from(stage > 0)
+        + if cfg.channels.noise_at(stage) { 2 } else { 0 }
 }
 
 #[cfg(test)]
@@ -393,10 +467,45 @@ mod tests {
             rel_loglik: vec![p.clone()],
             stats: vec![],
             edge: vec![p.clone()],
+            noise: vec![p.clone(), p.clone()],
         };
         let bytes = b.to_bytes();
         assert_eq!(BaseInputs::from_bytes(&bytes), Some(b));
         assert_eq!(BaseInputs::from_bytes(&bytes[..bytes.len() - 1]), None);
+    }
+
+    #[test]
+    fn noise_channels_read_the_noise_and_how_far_texture_rises_above_it() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (a, b) = (4e-3f32, 2e-5f32);
+        // Light noise on a flat grey, with sharp stripes in the right half.
+        let image = Plane::from_fn(128, 96, |x, _| {
+            let light = if x >= 64 && (x / 2) % 2 == 0 {
+                0.6
+            } else {
+                0.2
+            };
+            let z: f32 = StandardNormal.sample(&mut rng);
+            light + (a * light + b).sqrt() * z
+        });
+        let cfg = RtfConfig::default();
+        let stats = local_stats(&image, cfg.channels.stats_window);
+        let noise = noise_channels(&image, &stats, &cfg, None);
+        assert_eq!(noise.len(), 2);
+        // The flat part: the variance of its grey, and gradients of noise alone.
+        let truth = (a * 0.2 + b).log10();
+        let (log_var, snr) = (noise[0].get(16, 48), noise[1].get(16, 48));
+        assert!((log_var - truth).abs() < 0.15, "{log_var} vs {truth}");
+        assert!(snr.abs() < 0.3, "noise alone: {snr}");
+        assert!(
+            noise[1].get(100, 48) > snr + 1.0,
+            "texture: {}",
+            noise[1].get(100, 48)
+        );
+        // Without the local statistics the same channels.
+        assert_eq!(noise_channels(&image, &[], &cfg, None), noise);
     }
 
     #[test]

@@ -216,7 +216,7 @@ impl Model {
         let mut prev: Option<(Plane, Plane)> = None;
         let mut stats = Vec::new();
         for (m, stage) in self.stages.iter().enumerate() {
-            let inputs = data::stage_inputs(base, prev.as_ref().map(|p| &p.0), &self.config);
+            let inputs = data::stage_inputs(base, m, prev.as_ref().map(|p| &p.0), &self.config);
             let (map, st, precision) = stage.predict_with_precision(&self.config, m, &inputs);
             stats.push(st);
             prev = Some((map, precision));

@@ -67,8 +67,8 @@ pub struct TrainReport {
 /// deepest trees are kept).
 pub fn train(
     cfg: &RtfConfig,
-    train: &[TrainSample],
-    val: &[TrainSample],
+    train: Vec<TrainSample>,
+    val: Vec<TrainSample>,
     progress: &mut dyn FnMut(&TrainEvent),
 ) -> Result<(Model, TrainReport)> {
     train_stages(cfg, &[], train, val, progress)
@@ -84,13 +84,26 @@ pub fn train(
 pub fn train_on_top(
     base: &Model,
     cfg: &RtfConfig,
-    train: &[TrainSample],
-    val: &[TrainSample],
+    train: Vec<TrainSample>,
+    val: Vec<TrainSample>,
     progress: &mut dyn FnMut(&TrainEvent),
 ) -> Result<(Model, TrainReport)> {
+    // New stages may read the noise channels where the given ones do not.
+    let noise_from_new_stages = cfg.channels.noise_from_stage
+        != base.config.channels.noise_from_stage
+        && base.config.channels.noise_from_stage.is_none()
+        && cfg.channels.noise_from_stage >= Some(base.stages.len());
     let same = RtfConfig {
         stages: base.config.stages,
         train: base.config.train.clone(),
+        channels: crate::rtf::ChannelConfig {
+            noise_from_stage: if noise_from_new_stages {
+                None
+            } else {
+                cfg.channels.noise_from_stage
+            },
+            ..cfg.channels.clone()
+        },
         ..cfg.clone()
     };
     if same != base.config {
@@ -114,15 +127,15 @@ pub fn train_on_top(
 fn train_stages(
     cfg: &RtfConfig,
     given: &[Stage],
-    train: &[TrainSample],
-    val: &[TrainSample],
+    train: Vec<TrainSample>,
+    val: Vec<TrainSample>,
     progress: &mut dyn FnMut(&TrainEvent),
 ) -> Result<(Model, TrainReport)> {
     cfg.validate()?;
     if train.is_empty() {
         return Err(DmeError::Config("training needs at least one image".into()));
     }
-    for s in train.iter().chain(val) {
+    for s in train.iter().chain(&val) {
         check_sample(cfg, s)?;
     }
     let mut prev_train: Vec<Option<Plane>> = vec![None; train.len()];
@@ -135,27 +148,30 @@ fn train_stages(
         ..TrainReport::default()
     };
     let folds = cfg.train.folds;
+    let (mut train, mut val) = (train, val);
     for m in 0..cfg.stages {
-        let tr: Vec<(StageInputs, Vec<f32>)> = train
-            .iter()
-            .zip(&prev_train)
-            .map(|(s, p)| {
-                (
-                    stage_inputs(&s.base, p.as_ref(), cfg),
-                    s.ground_truth.data.clone(),
-                )
-            })
-            .collect();
-        let va: Vec<(StageInputs, Vec<f32>)> = val
-            .iter()
-            .zip(&prev_val)
-            .map(|(s, p)| {
-                (
-                    stage_inputs(&s.base, p.as_ref(), cfg),
-                    s.ground_truth.data.clone(),
-                )
-            })
-            .collect();
+        let last = m + 1 == cfg.stages;
+        // A stage's inputs are copies of the images' planes. The last stage takes them image by
+        // image and frees each image's own as it goes (nothing reads them after it), so the
+        // training never holds both in full.
+        let inputs_of = |set: &mut Vec<TrainSample>, prev: &[Option<Plane>]| {
+            let one =
+                |s: &TrainSample, p: &Option<Plane>| stage_inputs(&s.base, m, p.as_ref(), cfg);
+            if last {
+                std::mem::take(set)
+                    .into_iter()
+                    .zip(prev)
+                    .map(|(s, p)| (one(&s, p), s.ground_truth.data))
+                    .collect::<Vec<_>>()
+            } else {
+                set.iter()
+                    .zip(prev)
+                    .map(|(s, p)| (one(s, p), s.ground_truth.data.clone()))
+                    .collect()
+            }
+        };
+        let tr: Vec<(StageInputs, Vec<f32>)> = inputs_of(&mut train, &prev_train);
+        let va: Vec<(StageInputs, Vec<f32>)> = inputs_of(&mut val, &prev_val);
         if let Some(stage) = given.get(m) {
             // A given stage: its predictions are out-of-sample on this dataset (see
             // `train_on_top`), so they feed the next stage as they are.
@@ -176,8 +192,11 @@ fn train_stages(
             report.stages.push(rep);
             continue;
         }
-        let (stage, rep) = train_stage(cfg, m, None, tr.clone(), va.clone(), progress);
-        if m + 1 < cfg.stages {
+        let (stage, rep) = train_stage(cfg, m, None, tr, va, progress);
+        if !last {
+            // The inputs again, for the cross-fitting models and the next stage's channel.
+            let tr = inputs_of(&mut train, &prev_train);
+            let va = inputs_of(&mut val, &prev_val);
             if folds >= 2 && train.len() >= 2 * folds {
                 // The cross-fitting models stand in for this stage on images it has not
                 // seen: grown to the depth validation chose for it, with no validation of
@@ -268,13 +287,17 @@ fn check_sample(cfg: &RtfConfig, s: &TrainSample) -> Result<()> {
     if cfg.basis.uses_edges() && s.base.edge.len() != 3 {
         return bad("edge basis maps missing".into());
     }
+    if cfg.channels.noise_from_stage.is_some() && s.base.noise.len() != 2 {
+        return bad("noise channels missing".into());
+    }
     let all = s
         .base
         .radii
         .iter()
         .chain(&s.base.rel_loglik)
         .chain(&s.base.stats)
-        .chain(&s.base.edge);
+        .chain(&s.base.edge)
+        .chain(&s.base.noise);
     if w < 2 || h < 2 || all.clone().any(|p| p.width != w || p.height != h) {
         return bad(format!("inputs do not match the {w}×{h} ground truth"));
     }
