@@ -39,6 +39,16 @@ fn sample(id: usize, r: f32, size: usize) -> TrainSample {
     }
 }
 
+/// A split test on the first channel at the factor's own pixel.
+fn tree_test() -> rtf::tree::SplitTest {
+    rtf::tree::SplitTest {
+        channel: 0,
+        o1: (0, 0),
+        o2: None,
+        threshold: 2.0,
+    }
+}
+
 fn tiny_config() -> RtfConfig {
     let mut cfg = Preset::Tiny.config();
     cfg.likelihood.k = 2;
@@ -137,6 +147,26 @@ fn tiny_model_predicts_uniform_blur_and_obeys_its_invariants() {
     assert!(rtf::file::decode(b"PNG\r\n\x1a\n....")
         .unwrap_err()
         .contains("magic"));
+    // A tree with more leaves than a leaf map can name is refused, not walked.
+    let mut huge = model.clone();
+    let tree = &mut huge.stages[0].trees[0];
+    let leaves = rtf::tree::MAX_LEAVES + 1;
+    let split = |i: u32| rtf::tree::Node::Split {
+        test: tree_test(),
+        left: i + 1,
+        right: i + 2,
+    };
+    // A comb: split i keeps leaf i/2 on its left and the next split on its right.
+    tree.nodes = (0..2 * leaves as u32 - 1)
+        .map(|i| match i {
+            i if i % 2 == 1 => rtf::tree::Node::Leaf(i / 2),
+            i if i == 2 * leaves as u32 - 2 => rtf::tree::Node::Leaf(leaves as u32 - 1),
+            i => split(i),
+        })
+        .collect();
+    tree.params = tree.params[..tree.param_dim].repeat(leaves);
+    let err = rtf::file::decode(&rtf::file::encode(&huge)).unwrap_err();
+    assert!(err.contains("65537 leaves, more than 65536"), "{err}");
     let mut other = bytes.clone();
     other[8] = 99;
     assert!(rtf::file::decode(&other)

@@ -135,7 +135,7 @@ pub struct FactorInputs<'a> {
     pub height: usize,
     pub basis_maps: &'a [Plane],
     /// leaf index per pixel for every type (pairwise: factor anchored at its first pixel p).
-    pub leaves: &'a [Vec<u32>],
+    pub leaves: &'a [Vec<super::tree::LeafIndex>],
 }
 
 /// Valid anchor range of a pairwise offset: pixels p with p + (dx, dy) inside the image.
@@ -535,7 +535,8 @@ mod tests {
         let (w, h) = (6, 5);
         let n = w * h;
         let maps = vec![Plane::from_fn(w, h, |x, y| (x * 3 + y) as f32 * 0.1)];
-        let leaves: Vec<Vec<u32>> = (0..layout.types()).map(|_| vec![0; n]).collect();
+        let leaves: Vec<Vec<crate::rtf::tree::LeafIndex>> =
+            (0..layout.types()).map(|_| vec![0; n]).collect();
         let params = projected_params(&layout, 1);
         let inputs = FactorInputs {
             width: w,
@@ -591,8 +592,12 @@ mod tests {
         let maps = vec![Plane::from_fn(w, h, |x, y| {
             ((x * 3 + y * 5) % 13) as f32 * 0.3
         })];
-        let leaves: Vec<Vec<u32>> = (0..layout.types())
-            .map(|t| (0..n).map(|p| ((p * (t + 2)) % 5 < 2) as u32).collect())
+        let leaves: Vec<Vec<crate::rtf::tree::LeafIndex>> = (0..layout.types())
+            .map(|t| {
+                (0..n)
+                    .map(|p| ((p * (t + 2)) % 5 < 2) as crate::rtf::tree::LeafIndex)
+                    .collect()
+            })
             .collect();
         let params = projected_params(&layout, 2);
         let inputs = FactorInputs {

@@ -144,6 +144,12 @@ pub fn decode(bytes: &[u8]) -> Result<Model, String> {
         }
         let mut trees = Vec::new();
         for (t, &(nodes, leaves)) in shape.iter().enumerate() {
+            if leaves > super::tree::MAX_LEAVES {
+                return Err(format!(
+                    "stage {m}, type {t}: {leaves} leaves, more than {}",
+                    super::tree::MAX_LEAVES
+                ));
+            }
             let pd = layout.param_dim(t);
             let need = nodes
                 .checked_mul(NODE_F32S)

@@ -15,7 +15,7 @@ pub struct ImageState {
     pub inputs: StageInputs,
     pub ground_truth: Vec<f32>,
     /// Leaf of every factor, per type.
-    pub leaves: Vec<Vec<u32>>,
+    pub leaves: Vec<Vec<super::tree::LeafIndex>>,
     pub mu: Vec<f32>,
     pub lambda: Vec<f32>,
 }

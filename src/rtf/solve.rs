@@ -78,8 +78,8 @@ mod tests {
         let (w, h) = (40, 30);
         let n = w * h;
         // Two leaves per type, strongly coupled pairwise factors (smoothness ≫ data term).
-        let leaves: Vec<Vec<u32>> = (0..layout.types())
-            .map(|t| (0..n).map(|p| ((p * (t + 3)) % 7 < 3) as u32).collect())
+        let leaves: Vec<Vec<crate::rtf::tree::LeafIndex>> = (0..layout.types())
+            .map(|t| (0..n).map(|p| ((p * (t + 3)) % 7 < 3) as _).collect())
             .collect();
         let params: Vec<Vec<f32>> = (0..layout.types())
             .map(|t| {

@@ -310,7 +310,7 @@ pub fn apply_splits(
             for (p, leaf) in img.leaves[t].iter_mut().enumerate() {
                 if let Some(Some((test, right))) = route.get(*leaf as usize) {
                     if !test.goes_left(channels, p % w, p / w) {
-                        *leaf = *right;
+                        *leaf = *right as super::tree::LeafIndex;
                     }
                 }
             }

@@ -98,30 +98,40 @@ struct FlatNode {
     children: [u32; 2],
 }
 
+/// A factor's leaf in a leaf map. Two bytes: a tree of depth 16 (the deepest trained) has
+/// 65 536 leaves, and the maps are a training set's largest arrays after its inputs.
+pub type LeafIndex = u16;
+
+/// The most leaves a tree may have for its leaf maps.
+pub const MAX_LEAVES: usize = LeafIndex::MAX as usize + 1;
+
 /// The leaf maps of all `trees` (one per factor type), padding the channels once.
 ///
 /// Row by row, every tree in turn: the tests of a row read the rows within the largest offset
 /// of it, in every channel, and those stay in cache across the trees (tree by tree, every tree
 /// streamed all channels again and the walk waited on memory).
-pub fn leaf_maps(trees: &[Tree], channels: &[Plane]) -> Vec<Vec<u32>> {
+pub fn leaf_maps(trees: &[Tree], channels: &[Plane]) -> Vec<Vec<LeafIndex>> {
     use rayon::prelude::*;
     let padded = PaddedChannels::new(channels, PaddedChannels::pad_for(trees));
     let flat: Vec<FlatTree> = trees.iter().map(|t| t.flatten(&padded)).collect();
     let (w, h) = (padded.width, padded.height);
-    let mut out: Vec<Vec<u32>> = trees.iter().map(|_| vec![0u32; w * h]).collect();
+    let mut out: Vec<Vec<LeafIndex>> = trees.iter().map(|_| vec![0; w * h]).collect();
     // Each task writes one row of every map: disjoint ranges of the buffers.
-    struct Rows(Vec<*mut u32>);
+    struct Rows(Vec<*mut LeafIndex>);
     // SAFETY: the pointers are only used to write disjoint rows (one task per row).
     unsafe impl Sync for Rows {}
     let rows = Rows(out.iter_mut().map(|m| m.as_mut_ptr()).collect());
     let rows = &rows;
-    (0..h).into_par_iter().for_each(|y| {
-        for (f, &ptr) in flat.iter().zip(&rows.0) {
-            // SAFETY: row y of a w·h buffer, written by this task only.
-            let row = unsafe { std::slice::from_raw_parts_mut(ptr.add(y * w), w) };
-            f.walk_row(&padded, y, row);
-        }
-    });
+    (0..h).into_par_iter().for_each_init(
+        || vec![0u32; w],
+        |nodes, y| {
+            for (f, &ptr) in flat.iter().zip(&rows.0) {
+                // SAFETY: row y of a w·h buffer, written by this task only.
+                let row = unsafe { std::slice::from_raw_parts_mut(ptr.add(y * w), w) };
+                f.walk_row(&padded, y, nodes, row);
+            }
+        },
+    );
     out
 }
 
@@ -129,20 +139,21 @@ pub fn leaf_maps(trees: &[Tree], channels: &[Plane]) -> Vec<Vec<u32>> {
 struct FlatTree {
     nodes: Vec<FlatNode>,
     /// Leaf index of each node (of the leaves).
-    leaf_of: Vec<u32>,
+    leaf_of: Vec<LeafIndex>,
     depth: usize,
 }
 
 impl FlatTree {
     /// Leaf indices of row y into `row`, `depth` level-synchronous passes with no branch on the
     /// data (a leaf steps to itself), so the CPU overlaps the loads of the row's independent
-    /// traversals.
-    fn walk_row(&self, padded: &PaddedChannels, y: usize, row: &mut [u32]) {
+    /// traversals. `at` holds each pixel's node on the way (a row long).
+    fn walk_row(&self, padded: &PaddedChannels, y: usize, at: &mut [u32], row: &mut [LeafIndex]) {
         let base = ((y + padded.pad) * padded.stride + padded.pad) as isize;
         let (nodes, values) = (self.nodes.as_ptr(), padded.data.as_ptr());
-        row.fill(0);
+        let at = &mut at[..row.len()];
+        at.fill(0);
         for _ in 0..self.depth {
-            for (x, c) in row.iter_mut().enumerate() {
+            for (x, c) in at.iter_mut().enumerate() {
                 // SAFETY: every node index is the root (0) or a child index, all checked in
                 // `flatten` to be in range. The pixel's padded index plus a node's offset stays
                 // inside the node's channel plane: the offsets are at most `pad` in each
@@ -156,8 +167,8 @@ impl FlatTree {
                 }
             }
         }
-        for c in row.iter_mut() {
-            *c = self.leaf_of[*c as usize];
+        for (leaf, &c) in row.iter_mut().zip(at.iter()) {
+            *leaf = self.leaf_of[c as usize];
         }
     }
 }
@@ -227,20 +238,21 @@ impl Tree {
     }
 
     /// Leaf index of every pixel.
-    pub fn leaf_map(&self, channels: &[Plane]) -> Vec<u32> {
+    pub fn leaf_map(&self, channels: &[Plane]) -> Vec<LeafIndex> {
         self.leaf_map_padded(&PaddedChannels::new(channels, self.max_offset()))
     }
 
     /// Leaf index of every pixel, from channels padded by at least [`Tree::max_offset`]; rows
     /// run in parallel. Hot at inference (13 trees × stages × pixels): see [`leaf_maps`].
-    pub fn leaf_map_padded(&self, padded: &PaddedChannels) -> Vec<u32> {
+    pub fn leaf_map_padded(&self, padded: &PaddedChannels) -> Vec<LeafIndex> {
         use rayon::prelude::*;
         let flat = self.flatten(padded);
         let (w, h) = (padded.width, padded.height);
-        let mut out = vec![0u32; w * h];
-        out.par_chunks_mut(w.max(1))
-            .enumerate()
-            .for_each(|(y, row)| flat.walk_row(padded, y, row));
+        let mut out = vec![0; w * h];
+        out.par_chunks_mut(w.max(1)).enumerate().for_each_init(
+            || vec![0u32; w],
+            |at, (y, row)| flat.walk_row(padded, y, at, row),
+        );
         debug_assert_eq!(h * w, out.len());
         out
     }
@@ -256,14 +268,18 @@ impl Tree {
         let plane = (padded.stride * (padded.height + 2 * padded.pad)) as isize;
         let linear =
             |ch: u16, o: (i8, i8)| ch as isize * plane + o.1 as isize * stride + o.0 as isize;
-        let mut leaf_of = vec![0u32; self.nodes.len()];
+        assert!(
+            self.leaves() <= MAX_LEAVES,
+            "a tree's leaves fit its leaf maps"
+        );
+        let mut leaf_of: Vec<LeafIndex> = vec![0; self.nodes.len()];
         let nodes: Vec<FlatNode> = self
             .nodes
             .iter()
             .enumerate()
             .map(|(i, n)| match n {
                 Node::Leaf(l) => {
-                    leaf_of[i] = *l;
+                    leaf_of[i] = *l as LeafIndex;
                     FlatNode {
                         children: [i as u32; 2],
                         ..FlatNode::default()
@@ -384,7 +400,7 @@ mod tests {
         let map = t.leaf_map(&chans);
         for y in 0..h {
             for x in 0..w {
-                assert_eq!(map[y * w + x], t.leaf_at(&chans, x, y), "({x}, {y})");
+                assert_eq!(map[y * w + x] as u32, t.leaf_at(&chans, x, y), "({x}, {y})");
             }
         }
         // Padding more than needed changes nothing.
