@@ -89,10 +89,11 @@ pub fn train_on_top(
     progress: &mut dyn FnMut(&TrainEvent),
 ) -> Result<(Model, TrainReport)> {
     // New stages may read the noise channels where the given ones do not.
-    let noise_from_new_stages = cfg.channels.noise_from_stage
-        != base.config.channels.noise_from_stage
-        && base.config.channels.noise_from_stage.is_none()
-        && cfg.channels.noise_from_stage >= Some(base.stages.len());
+    let noise_from_new_stages = base.config.channels.noise_from_stage.is_none()
+        && cfg
+            .channels
+            .noise_from_stage
+            .is_some_and(|s| s >= base.stages.len());
     let same = RtfConfig {
         stages: base.config.stages,
         train: base.config.train.clone(),
@@ -109,7 +110,8 @@ pub fn train_on_top(
     if same != base.config {
         return Err(DmeError::Config(
             "stacking on a model needs the model's own configuration (feature, basis, \
-             connectivity); only the stage count and training settings may change"
+             connectivity); only the stage count, the training settings and the new stages' \
+             noise channels may change"
                 .into(),
         ));
     }
