@@ -85,17 +85,19 @@ impl BaseInputs {
             } else {
                 Vec::new()
             };
-            let noise = if cfg.channels.noise_from_stage.is_some() {
-                side_timings.time("rtf-stats", || noise_channels(local, &stats, cfg, quant))
-            } else {
-                Vec::new()
-            };
-            (edge, stats, noise)
+            (edge, stats)
         };
-        let (feature, (edge, stats, noise)) =
+        let (feature, (edge, stats)) =
             rayon::join(|| Self::feature(local, spread, cfg, quant, timings), side);
         timings.merge(&side_timings);
         let feature = feature?;
+        let noise = if cfg.channels.noise_from_stage.is_some() {
+            timings.time("rtf-stats", || {
+                noise_channels(local, &stats, &feature, cfg, quant)
+            })
+        } else {
+            Vec::new()
+        };
         Ok((
             BaseInputs {
                 radii: feature.radii,
@@ -309,28 +311,27 @@ pub fn local_stats(image: &Plane, window: usize) -> Vec<Plane> {
     vec![energy, contrast]
 }
 
-/// The noise channels: log₁₀ of the noise variance each pixel's likelihood window sees (the
-/// camera noise-level function with the file's rounding, or the single σ² of the global
-/// model), and log₁₀ of the local gradient energy over that variance — about 0 where the
-/// gradients are noise alone. `stats` are the local statistics when computed (their energy is
-/// reused).
+/// The noise channels: log₁₀ of the noise variance each pixel's likelihood window saw when
+/// `feature` was computed (the camera noise-level function with the file's rounding, or the
+/// single σ² of the global model), and log₁₀ of the local gradient energy over that variance —
+/// about 0 where the gradients are noise alone. `stats` are the local statistics when computed
+/// (their energy is reused).
 pub fn noise_channels(
     image: &Plane,
     stats: &[Plane],
+    feature: &crate::likelihood::Feature,
     cfg: &RtfConfig,
     quant: Option<&crate::likelihood::nlf::Quantisation>,
 ) -> Vec<Plane> {
-    use crate::likelihood::{camera_noise_level, nlf, noise};
-    let lik = &cfg.likelihood;
-    let variance = match camera_noise_level(image, lik, quant) {
-        Some(level) => nlf::window_variance(image, &level, quant, lik.window),
-        None => {
-            let sigma = lik.noise_sigma.unwrap_or_else(|| {
-                noise::estimate_noise_sigma_of(image, quant.is_some_and(|q| q.jpeg))
-            });
-            let sigma = sigma.max(noise::FLOOR);
-            Plane::filled(image.width, image.height, sigma * sigma)
+    let variance = match &feature.noise_level {
+        Some(level) => {
+            crate::likelihood::nlf::window_variance(image, level, quant, cfg.likelihood.window)
         }
+        None => Plane::filled(
+            image.width,
+            image.height,
+            feature.noise_sigma * feature.noise_sigma,
+        ),
     };
     let log_variance = variance.map(|v| v.max(1e-12).log10());
     let own;
@@ -492,7 +493,10 @@ mod tests {
         });
         let cfg = RtfConfig::default();
         let stats = local_stats(&image, cfg.channels.stats_window);
-        let noise = noise_channels(&image, &stats, &cfg, None);
+        let feature =
+            crate::likelihood::compute_feature(&image, &cfg.likelihood, &mut Timings::default())
+                .unwrap();
+        let noise = noise_channels(&image, &stats, &feature, &cfg, None);
         assert_eq!(noise.len(), 2);
         // The flat part: the variance of its grey, and gradients of noise alone.
         let truth = (a * 0.2 + b).log10();
@@ -505,7 +509,7 @@ mod tests {
             noise[1].get(100, 48)
         );
         // Without the local statistics the same channels.
-        assert_eq!(noise_channels(&image, &[], &cfg, None), noise);
+        assert_eq!(noise_channels(&image, &[], &feature, &cfg, None), noise);
     }
 
     #[test]

@@ -129,8 +129,8 @@ pub fn train_on_top(
 fn train_stages(
     cfg: &RtfConfig,
     given: &[Stage],
-    train: Vec<TrainSample>,
-    val: Vec<TrainSample>,
+    mut train: Vec<TrainSample>,
+    mut val: Vec<TrainSample>,
     progress: &mut dyn FnMut(&TrainEvent),
 ) -> Result<(Model, TrainReport)> {
     cfg.validate()?;
@@ -150,7 +150,6 @@ fn train_stages(
         ..TrainReport::default()
     };
     let folds = cfg.train.folds;
-    let (mut train, mut val) = (train, val);
     for m in 0..cfg.stages {
         let last = m + 1 == cfg.stages;
         // A stage's inputs are copies of the images' planes. The last stage takes them image by
