@@ -48,7 +48,7 @@ fn bench_edge(c: &mut Criterion) {
     let mut group = c.benchmark_group("edge_360");
     group.sample_size(10);
     group.bench_function("all_bases (photograph, the `edge` stage)", |b| {
-        b.iter(|| edge::all_bases(&photo, &cfg))
+        b.iter(|| edge::all_bases(&photo, None, &cfg))
     });
     let halved = EdgeConfig {
         propagation_halvings: 1,
@@ -56,16 +56,18 @@ fn bench_edge(c: &mut Criterion) {
     };
     group.bench_function(
         "all_bases (photograph, halved grid as on tiled levels)",
-        |b| b.iter(|| edge::all_bases(&photo, &halved)),
+        |b| b.iter(|| edge::all_bases(&photo, None, &halved)),
     );
-    group.bench_function("zhuo_sim", |b| b.iter(|| edge::zhuo_sim(&img, &cfg)));
+    group.bench_function("zhuo_sim", |b| b.iter(|| edge::zhuo_sim(&img, None, &cfg)));
     group.bench_function("variance_ratio", |b| {
-        b.iter(|| edge::variance_ratio(&img, &cfg))
+        b.iter(|| edge::variance_ratio(&img, None, &cfg))
     });
     group.bench_function("structure_guided", |b| {
-        b.iter(|| edge::structure_guided(&img, &cfg))
+        b.iter(|| edge::structure_guided(&img, None, &cfg))
     });
-    group.bench_function("all_bases", |b| b.iter(|| edge::all_bases(&img, &cfg)));
+    group.bench_function("all_bases", |b| {
+        b.iter(|| edge::all_bases(&img, None, &cfg))
+    });
     group.finish();
 }
 

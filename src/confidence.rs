@@ -329,10 +329,11 @@ impl Cues {
                 .spread
                 .get(FALLBACK_SPREAD)
                 .map(|s| s.map(|u| (FLAT_SPREAD / u.max(1e-6)).min(1.0))),
-            Cue::Textureless => Some(
-                self.texture
-                    .map(|t| (10f32.powf(t) / FLAT_TEXTURE).min(1.0)),
-            ),
+            // The texture's floor taken off, so a constant region (a clipped highlight, a
+            // plain card) falls to 0, not to the floor's tenth of the gate.
+            Cue::Textureless => Some(self.texture.map(|t| {
+                ((10f32.powf(t) - crate::rtf::data::ENERGY_FLOOR).max(0.0) / FLAT_TEXTURE).min(1.0)
+            })),
             Cue::Combined | Cue::Product(_) => None,
         }
     }

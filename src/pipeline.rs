@@ -279,17 +279,9 @@ fn estimate_level(
     // Every tile must see the noise level of the whole photograph, not its own.
     let quant = options.quantisation.as_ref();
     let fixed_noise = |cfg: &LikelihoodConfig, timings: &mut Timings| {
-        let mut cfg = cfg.clone();
-        if let Some(level) = timings.time("noise estimate", || {
-            likelihood::camera_noise_level(image, &cfg, quant)
-        }) {
-            cfg.noise_level = Some([level.a, level.b]);
-        } else if cfg.noise_sigma.is_none() {
-            cfg.noise_sigma = Some(timings.time("noise estimate", || {
-                likelihood::noise::estimate_noise_sigma_of(image, quant.is_some_and(|q| q.jpeg))
-            }));
-        }
-        cfg
+        timings.time("noise estimate", || {
+            likelihood::with_measured_noise(image, cfg, quant)
+        })
     };
     let tile_model = match model {
         Some(m) if method.needs_model() => {
@@ -496,15 +488,25 @@ fn estimate_map(
         .into_iter()
         .next()
         .expect("feature has one channel")),
-        Method::ZhuoSim => {
-            Ok(timings.time("zhuo-sim", || crate::edge::zhuo_sim(image, &options.edge)))
+        Method::ZhuoSim | Method::VarianceRatio | Method::Structure => {
+            let quant = options.quantisation.as_ref();
+            let noise = options.edge.subtract_noise.then(|| {
+                timings.time("noise estimate", || {
+                    let cfg = likelihood::with_measured_noise(image, &options.likelihood, quant);
+                    crate::edge::EdgeNoise::new(likelihood::pixel_noise_variance(
+                        image, &cfg, quant,
+                    ))
+                })
+            });
+            let estimator = match method {
+                Method::ZhuoSim => crate::edge::zhuo_sim,
+                Method::VarianceRatio => crate::edge::variance_ratio,
+                _ => crate::edge::structure_guided,
+            };
+            Ok(timings.time(&method.to_string(), || {
+                estimator(image, noise.as_ref(), &options.edge)
+            }))
         }
-        Method::VarianceRatio => Ok(timings.time("variance-ratio", || {
-            crate::edge::variance_ratio(image, &options.edge)
-        })),
-        Method::Structure => Ok(timings.time("structure", || {
-            crate::edge::structure_guided(image, &options.edge)
-        })),
         Method::Rtf | Method::Full => {
             let model = model
                 .ok_or_else(|| DmeError::Config(format!("method '{method}' needs a model")))?;

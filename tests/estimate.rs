@@ -483,3 +483,57 @@ fn info_read_by_a_pipe_that_closes_early_ends_quietly() {
             .args(std::iter::repeat_n(&map, 2000)),
     );
 }
+
+#[test]
+fn edge_maps_of_a_noisy_photograph_read_its_blur_net_of_the_noise() {
+    use dme::internals::dataset::camera::{develop, Camera};
+    use dme::Plane;
+    use rand::{Rng, SeedableRng};
+    // Texture blurred by a 3-px disk, developed without noise and by a camera at high ISO.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+    let (w, h) = (160, 160);
+    let cells: Vec<f32> = (0..256)
+        .map(|_| 0.03 + 0.6 * rng.random::<f32>().powi(2))
+        .collect();
+    let sharp = Plane::from_fn(w, h, |x, y| {
+        cells[((x / 11 + 7 * (y / 9)) * 31 + (x / 5 + y / 13) * 17) % 256]
+    });
+    let blurred = dme::internals::blur::gather_blur(&sharp, &Plane::filled(w, h, 3.0)).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let shoot = |shot: f64, read: f64, name: &str| {
+        let camera = Camera {
+            shot,
+            read,
+            sharpen: 0.0,
+            jpeg_quality: None,
+        };
+        let developed = develop(std::slice::from_ref(&blurred), &camera, &mut rng.clone()).unwrap();
+        let png = dir.path().join(name);
+        dme::internals::imageio::write_grey_png(&png, &developed.planes[0], 8).unwrap();
+        png
+    };
+    let (clean, noisy) = (shoot(0.0, 0.0, "clean.png"), shoot(4e-3, 2e-5, "noisy.png"));
+    let read = |input: &std::path::Path, how: &str| {
+        let out = dir.path().join(format!("{how}.npy"));
+        let o = estimate(
+            input,
+            &out,
+            &["--method", "variance-ratio", "--edge-noise", how],
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        let info = stdout(&run(&["info", out.to_str().unwrap()]));
+        assert!(info.contains(&format!("\"{how}\"")), "{info}");
+        median_radius(&out)
+    };
+    let without_noise = read(&clean, "subtract");
+    let (net, plain) = (read(&noisy, "subtract"), read(&noisy, "ignore"));
+    // The noise reads as sharpness unless it is taken off.
+    assert!(
+        (net - without_noise).abs() < 0.3,
+        "net of the noise {net} px, the noise-free shot {without_noise} px"
+    );
+    assert!(
+        plain < without_noise - 0.3 && without_noise - plain > 2.0 * (net - without_noise).abs(),
+        "as if noise-free {plain} px, net {net} px, the noise-free shot {without_noise} px"
+    );
+}

@@ -49,7 +49,7 @@ fn main() {
                     solver_max_iterations: 3000,
                     ..Default::default()
                 };
-                let m = all_bases(&img, &cfg);
+                let m = all_bases(&img, None, &cfg);
                 let mut bytes = Vec::new();
                 for p in &m {
                     for v in &p.data {
@@ -69,7 +69,7 @@ fn main() {
                 }),
             ..Default::default()
         };
-        let m = all_bases(&img, &cfg);
+        let m = all_bases(&img, None, &cfg);
         for k in 0..3 {
             let d = m[k]
                 .data
@@ -91,10 +91,12 @@ fn main() {
             continue;
         }
         let fns: [(&str, &dyn Fn()); 4] = [
-            ("zhuo_sim", &|| drop(zhuo_sim(&img, &cfg))),
-            ("variance_ratio", &|| drop(variance_ratio(&img, &cfg))),
-            ("structure_guided", &|| drop(structure_guided(&img, &cfg))),
-            ("all_bases", &|| drop(all_bases(&img, &cfg))),
+            ("zhuo_sim", &|| drop(zhuo_sim(&img, None, &cfg))),
+            ("variance_ratio", &|| drop(variance_ratio(&img, None, &cfg))),
+            ("structure_guided", &|| {
+                drop(structure_guided(&img, None, &cfg))
+            }),
+            ("all_bases", &|| drop(all_bases(&img, None, &cfg))),
         ];
         let mut times = vec![Vec::new(); 4];
         let mut cpu = vec![Vec::new(); 4];

@@ -340,6 +340,7 @@ pub fn load_model(
 fn details(
     method: Method,
     options: &EstimateOptions,
+    model: Option<&dme::internals::rtf::Model>,
     levels: &[dme::internals::pyramid::LevelReport],
 ) -> serde_json::Map<String, serde_json::Value> {
     let mut d = serde_json::Map::new();
@@ -349,6 +350,13 @@ fn details(
             "edge_grid".into(),
             options.pyramid.edge_grid.to_string().into(),
         );
+        let edge = model.map_or(&options.edge, |m| &m.config.edge);
+        let how = if edge.subtract_noise {
+            "subtract"
+        } else {
+            "ignore"
+        };
+        d.insert("edge_noise".into(), how.into());
     }
     if let Some(px) = options.pyramid.work_pixels {
         d.insert("work_pixels".into(), px.into());
@@ -414,7 +422,7 @@ impl RunContext<'_> {
             source: Some(job.input.display().to_string()),
             width: map.width,
             height: map.height,
-            details: details(self.method, &options, &levels),
+            details: details(self.method, &options, self.model, &levels),
         };
         if let (Some(path), Some(confidence)) = (&confidence_file, confidence.first()) {
             let meta = MapMetadata {

@@ -221,6 +221,18 @@ pub struct LikelihoodArgs {
     /// [default: 2; for rtf and full, what the model file says]
     #[arg(long, value_name = "PX", value_parser = parse_curve_step)]
     curve_step: Option<usize>,
+    /// How the edge-based estimators treat the image's noise: subtract (measure every edge net
+    /// of the noise the likelihood measures, and only edges above it) or ignore (as if the
+    /// image were noise-free) [default: subtract; for full, what the model file says]
+    #[arg(long, value_name = "HOW")]
+    edge_noise: Option<EdgeNoiseArg>,
+}
+
+/// `--edge-noise`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EdgeNoiseArg {
+    Subtract,
+    Ignore,
 }
 
 fn parse_curve_step(s: &str) -> Result<usize, String> {
@@ -323,6 +335,10 @@ impl LikelihoodArgs {
                     .unwrap_or(dme::internals::likelihood::LikelihoodConfig::default().curve_step),
                 ..Default::default()
             },
+            edge: dme::internals::edge::EdgeConfig {
+                subtract_noise: self.edge_noise != Some(EdgeNoiseArg::Ignore),
+                ..Default::default()
+            },
             ..Default::default()
         }
     }
@@ -334,6 +350,9 @@ impl LikelihoodArgs {
         }
         if let (Some(step), Some(m)) = (self.curve_step, model.as_mut()) {
             m.config.likelihood.curve_step = step;
+        }
+        if let (Some(how), Some(m)) = (self.edge_noise, model.as_mut()) {
+            m.config.edge.subtract_noise = how == EdgeNoiseArg::Subtract;
         }
     }
 }

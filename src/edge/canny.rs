@@ -10,14 +10,25 @@ use crate::plane::Plane;
 const MIN_EDGE_GRADIENT: f32 = 1e-4;
 
 /// Edge mask (row-major, true at edge pixels) from `gradient`, with the high threshold
-/// `high_fraction` × max |∇| and the low one `low_ratio` × high.
-pub fn canny(gradient: &Gradient, high_fraction: f64, low_ratio: f64) -> Vec<bool> {
+/// `high_fraction` × max |∇| and the low one `low_ratio` × high; where `floor` is given, no
+/// pixel whose magnitude is below it there is an edge (the image noise's, [`super::noise`]).
+pub fn canny(
+    gradient: &Gradient,
+    high_fraction: f64,
+    low_ratio: f64,
+    floor: Option<&Plane>,
+) -> Vec<bool> {
     let mag = gradient.magnitude();
     let (w, h) = (mag.width, mag.height);
     let max = mag.data.iter().copied().fold(0f32, f32::max);
     let high = (high_fraction as f32 * max).max(MIN_EDGE_GRADIENT);
     let low = (low_ratio as f32 * high).max(MIN_EDGE_GRADIENT);
-    let thin = non_maximum_suppression(&mag, gradient, low);
+    let mut thin = non_maximum_suppression(&mag, gradient, low);
+    if let Some(floor) = floor {
+        for ((t, &m), &f) in thin.iter_mut().zip(&mag.data).zip(&floor.data) {
+            *t &= m >= f;
+        }
+    }
 
     // Hysteresis: flood from the strong pixels through 8-connected weak ones.
     let mut edge = vec![false; w * h];
@@ -77,14 +88,14 @@ mod tests {
     fn a_vertical_step_gives_one_thin_edge_column_and_a_flat_image_none() {
         let (w, h) = (32, 20);
         let step = Plane::from_fn(w, h, |x, _| if x < 16 { 0.2 } else { 0.8 });
-        let edges = canny(&Gradient::new(&step, 1.0), 0.1, 0.4);
+        let edges = canny(&Gradient::new(&step, 1.0), 0.1, 0.4, None);
         for y in 2..h - 2 {
             let cols: Vec<usize> = (0..w).filter(|&x| edges[y * w + x]).collect();
             assert_eq!(cols.len(), 1, "row {y}: {cols:?}");
             assert!(cols[0] == 15 || cols[0] == 16);
         }
         let flat = Plane::filled(w, h, 0.4);
-        assert!(!canny(&Gradient::new(&flat, 1.0), 0.1, 0.4)
+        assert!(!canny(&Gradient::new(&flat, 1.0), 0.1, 0.4, None)
             .iter()
             .any(|&e| e));
     }

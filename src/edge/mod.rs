@@ -22,6 +22,8 @@ pub mod grid;
 #[allow(missing_docs)]
 pub mod multigrid;
 #[allow(missing_docs)]
+pub mod noise;
+#[allow(missing_docs)]
 pub mod propagation;
 #[allow(missing_docs)]
 pub mod sparse;
@@ -37,6 +39,7 @@ pub mod zhuo_sim;
 use serde::{Deserialize, Serialize};
 
 use self::filters::Gradient;
+pub use self::noise::EdgeNoise;
 use self::propagation::{MattingSystem, PropagationSettings, SparseMap};
 use crate::plane::Plane;
 use crate::psf::{radius_to_sigma, sigma_to_radius};
@@ -92,6 +95,10 @@ pub struct EdgeConfig {
     /// Radius of the whole map when no edge estimate exists (e.g. a constant image): the
     /// middle of [0.5, 6], the guess of least worst-case error.
     pub no_edge_radius: f64,
+    /// Measure edges net of the image's noise (DESIGN.md §4, "Noise"): each estimate less the
+    /// energy the noise adds to it, and no edge that does not rise above the noise. False
+    /// reads every edge as if the image were noise-free.
+    pub subtract_noise: bool,
 }
 
 impl Default for EdgeConfig {
@@ -117,6 +124,7 @@ impl Default for EdgeConfig {
             solver_max_iterations: 300,
             propagation_halvings: 0,
             no_edge_radius: 3.25,
+            subtract_noise: true,
         }
     }
 }
@@ -137,36 +145,42 @@ impl EdgeConfig {
 }
 
 /// Gradients and edges every estimator starts from, computed once per image.
-struct EdgeAnalysis {
+struct EdgeAnalysis<'a> {
     canny_gradient: Gradient,
     /// At σ1, when it differs from the Canny scale.
     small_gradient: Option<Gradient>,
     /// At σ_d, when it differs from the Canny scale.
     variance_gradient: Option<Gradient>,
     edges: Vec<bool>,
+    /// The image's noise, when the estimates are measured net of it.
+    noise: Option<&'a EdgeNoise>,
 }
 
-impl EdgeAnalysis {
-    fn new(image: &Plane, cfg: &EdgeConfig) -> Self {
+impl<'a> EdgeAnalysis<'a> {
+    fn new(image: &Plane, noise: Option<&'a EdgeNoise>, cfg: &EdgeConfig) -> Self {
+        let noise = noise.filter(|_| cfg.subtract_noise);
         let canny_gradient = Gradient::new(image, cfg.canny_sigma);
         let other = |s: f64| (s != cfg.canny_sigma).then(|| Gradient::new(image, s));
+        let floor = noise.map(|n| n.edge_floor(cfg.canny_sigma));
         let edges = canny::canny(
             &canny_gradient,
             cfg.canny_high_threshold,
             cfg.canny_low_ratio,
+            floor.as_ref(),
         );
         EdgeAnalysis {
             small_gradient: other(cfg.gradient_sigma_small),
             variance_gradient: other(cfg.variance_derivative_sigma),
             canny_gradient,
             edges,
+            noise,
         }
     }
 
     /// Zhuo–Sim sparse σ after the joint bilateral filter (guide: the input).
     fn zhuo_sim_sparse(&self, image: &Plane, cfg: &EdgeConfig) -> SparseMap {
         let g1 = self.small_gradient.as_ref().unwrap_or(&self.canny_gradient);
-        let raw = zhuo_sim::sparse_sigma(image, g1, &self.edges, cfg);
+        let raw = zhuo_sim::sparse_sigma(image, g1, &self.edges, self.noise, cfg);
         zhuo_sim::sparse_bilateral(
             &raw,
             image,
@@ -180,7 +194,7 @@ impl EdgeAnalysis {
             .variance_gradient
             .as_ref()
             .unwrap_or(&self.canny_gradient);
-        variance_ratio::sparse_sigma(image, g, &self.edges, cfg)
+        variance_ratio::sparse_sigma(image, g, &self.edges, self.noise, cfg)
     }
 }
 
@@ -300,25 +314,25 @@ fn structure_system(solve_guide: &Plane, cfg: &EdgeConfig) -> MattingSystem {
     MattingSystem::new(&structure, cfg.matting_epsilon)
 }
 
-/// Zhuo & Sim 2011: disk-radius map of `image` (luminance in [0, 1]).
-pub fn zhuo_sim(image: &Plane, cfg: &EdgeConfig) -> Plane {
-    let analysis = EdgeAnalysis::new(image, cfg);
+/// Zhuo & Sim 2011: disk-radius map of `image` (luminance in [0, 1]) with its `noise`.
+pub fn zhuo_sim(image: &Plane, noise: Option<&EdgeNoise>, cfg: &EdgeConfig) -> Plane {
+    let analysis = EdgeAnalysis::new(image, noise, cfg);
     let sparse = analysis.zhuo_sim_sparse(image, cfg);
     let grid = PropagationGrid::new(image, cfg);
     grid.propagate(&grid.system(cfg), &sparse, cfg)
 }
 
 /// Variance-ratio estimator (a reconstruction of the paper's \[20\]): disk-radius map.
-pub fn variance_ratio(image: &Plane, cfg: &EdgeConfig) -> Plane {
-    let analysis = EdgeAnalysis::new(image, cfg);
+pub fn variance_ratio(image: &Plane, noise: Option<&EdgeNoise>, cfg: &EdgeConfig) -> Plane {
+    let analysis = EdgeAnalysis::new(image, noise, cfg);
     let sparse = analysis.variance_sparse(image, cfg);
     let grid = PropagationGrid::new(image, cfg);
     grid.propagate(&grid.system(cfg), &sparse, cfg)
 }
 
 /// Structure-guided estimator (a stand-in for the paper's \[32\]): disk-radius map.
-pub fn structure_guided(image: &Plane, cfg: &EdgeConfig) -> Plane {
-    let analysis = EdgeAnalysis::new(image, cfg);
+pub fn structure_guided(image: &Plane, noise: Option<&EdgeNoise>, cfg: &EdgeConfig) -> Plane {
+    let analysis = EdgeAnalysis::new(image, noise, cfg);
     let sparse = analysis.zhuo_sim_sparse(image, cfg);
     let grid = PropagationGrid::new(image, cfg);
     grid.propagate(&structure_system(grid.solve_guide(), cfg), &sparse, cfg)
@@ -328,8 +342,8 @@ pub fn structure_guided(image: &Plane, cfg: &EdgeConfig) -> Plane {
 /// the edges, the Zhuo–Sim sparse estimates, the solve grid and the input's matting Laplacian
 /// levels; the structure guide's system is built beside the input's, and its solve starts from
 /// the Zhuo–Sim map (the same estimates along a similar guide, so fewer iterations).
-pub fn all_bases(image: &Plane, cfg: &EdgeConfig) -> [Plane; 3] {
-    let analysis = EdgeAnalysis::new(image, cfg);
+pub fn all_bases(image: &Plane, noise: Option<&EdgeNoise>, cfg: &EdgeConfig) -> [Plane; 3] {
+    let analysis = EdgeAnalysis::new(image, noise, cfg);
     let zs_sparse = analysis.zhuo_sim_sparse(image, cfg);
     let grid = PropagationGrid::new(image, cfg);
     let (system, structure_system) = rayon::join(
@@ -396,7 +410,7 @@ mod tests {
             let constant = Plane::filled(w, h, 0.6);
             let random = Plane::from_fn(w, h, |_, _| rng.random::<f32>());
             for (name, img) in [("constant", &constant), ("random", &random)] {
-                let bases = all_bases(img, &cfg);
+                let bases = all_bases(img, None, &cfg);
                 for (b, label) in bases.iter().zip(["zhuo-sim", "variance", "structure"]) {
                     check_map(b, w, h, &format!("{label} {name} {w}x{h}"));
                 }
@@ -419,12 +433,12 @@ mod tests {
             let d = ((x as f32 - 18.0).powi(2) + (y as f32 - 14.0).powi(2)).sqrt();
             0.5 + 0.4 * (1.0 / (1.0 + (-(d - 8.0)).exp()) - 0.5) + 0.05 * (x as f32 * 0.9).sin()
         });
-        let [zs, vr, st] = all_bases(&img, &cfg);
-        assert_eq!(zs, zhuo_sim(&img, &cfg));
-        assert_eq!(vr, variance_ratio(&img, &cfg));
+        let [zs, vr, st] = all_bases(&img, None, &cfg);
+        assert_eq!(zs, zhuo_sim(&img, None, &cfg));
+        assert_eq!(vr, variance_ratio(&img, None, &cfg));
         // The shared path starts the structure solve from the Zhuo–Sim map: the same system
         // solved to the same tolerance from another start.
-        let worst = largest_difference(&st, &structure_guided(&img, &cfg));
+        let worst = largest_difference(&st, &structure_guided(&img, None, &cfg));
         assert!(worst < 0.02, "structure maps differ by {worst} px");
     }
 
@@ -440,7 +454,7 @@ mod tests {
                 .num_threads(threads)
                 .build()
                 .unwrap()
-                .install(|| all_bases(&img, &cfg))
+                .install(|| all_bases(&img, None, &cfg))
         };
         assert_eq!(run(1), run(2));
     }
@@ -474,12 +488,12 @@ mod tests {
             propagation_halvings: 1,
             ..EdgeConfig::default()
         };
-        let a = all_bases(&img, &full);
-        let b = all_bases(&img, &halved);
+        let a = all_bases(&img, None, &full);
+        let b = all_bases(&img, None, &halved);
         // The shared path and the single estimators agree on the halved grid too.
-        assert_eq!(b[0], zhuo_sim(&img, &halved));
-        assert_eq!(b[1], variance_ratio(&img, &halved));
-        let worst = largest_difference(&b[2], &structure_guided(&img, &halved));
+        assert_eq!(b[0], zhuo_sim(&img, None, &halved));
+        assert_eq!(b[1], variance_ratio(&img, None, &halved));
+        let worst = largest_difference(&b[2], &structure_guided(&img, None, &halved));
         assert!(worst < 0.02, "halved structure maps differ by {worst} px");
         for (i, (a, b)) in a.iter().zip(&b).enumerate() {
             check_map(b, w, h, "halved");

@@ -13,6 +13,7 @@
 //! σ = 3 with σ_w = 2.5). `variance_window_correction = false` gives the plain ρ/2 of DESIGN.md §4.
 
 use super::filters::{bilinear, Gradient, Hessian};
+use super::noise::{derivative_gain, EdgeNoise};
 use super::propagation::SparseMap;
 use super::EdgeConfig;
 use crate::plane::Plane;
@@ -37,13 +38,24 @@ pub fn sigma_from_variance_ratio(
     Some((s2 - sigma_d * sigma_d).max(0.0).sqrt().min(sigma_max))
 }
 
-/// The sparse σ map at `edges`. `gradient` must be at `cfg.variance_derivative_sigma`.
+/// Under noise a second derivative that the noise buries is taken as at most this share of
+/// the noise's energy: the edge then reads as blurred as that bound allows, not sharp.
+const BURIED_SECOND: f64 = 0.25;
+
+/// The sparse σ map at `edges`. `gradient` must be at `cfg.variance_derivative_sigma`. With
+/// `noise`, both windowed energies are less the energy the noise is expected to add to them
+/// (the second derivative's is the larger by far, so noise reads as sharpness).
 pub fn sparse_sigma(
     image: &Plane,
     gradient: &Gradient,
     edges: &[bool],
+    noise: Option<&EdgeNoise>,
     cfg: &EdgeConfig,
 ) -> SparseMap {
+    let gains = (
+        derivative_gain(cfg.variance_derivative_sigma, 1),
+        derivative_gain(cfg.variance_derivative_sigma, 2),
+    );
     let hessian = Hessian::new(image, cfg.variance_derivative_sigma);
     let (w, h) = (image.width, image.height);
     let sw = cfg.variance_window_sigma;
@@ -51,6 +63,7 @@ pub fn sparse_sigma(
     let window: Vec<(f32, f32)> = (-half..=half)
         .map(|k| (k as f32, (-(k * k) as f64 / (2.0 * sw * sw)).exp() as f32))
         .collect();
+    let window_sum: f64 = window.iter().map(|&(_, wk)| wk as f64).sum();
     let mut sparse = SparseMap::empty(w, h);
     for (p, &is_edge) in edges.iter().enumerate() {
         if !is_edge {
@@ -72,6 +85,14 @@ pub fn sparse_sigma(
                 + ny * ny * bilinear(&hessian.dyy, sx, sy);
             first += (wk * d1 * d1) as f64;
             second += (wk * d2 * d2) as f64;
+        }
+        if let Some(n) = noise {
+            let v = n.variance(p) as f64 * window_sum;
+            first -= gains.0 * v;
+            if first <= 0.0 {
+                continue;
+            }
+            second = (second - gains.1 * v).max(BURIED_SECOND * gains.1 * v);
         }
         if second <= 0.0 {
             continue;
@@ -101,8 +122,8 @@ mod tests {
         for sigma in [1.0, 1.5, 2.0, 3.0] {
             let img = blurred_step(64, 24, 32.0, sigma);
             let g = Gradient::new(&img, cfg.variance_derivative_sigma);
-            let edges = canny(&g, cfg.canny_high_threshold, cfg.canny_low_ratio);
-            let sparse = sparse_sigma(&img, &g, &edges, &cfg);
+            let edges = canny(&g, cfg.canny_high_threshold, cfg.canny_low_ratio, None);
+            let sparse = sparse_sigma(&img, &g, &edges, None, &cfg);
             assert!(
                 sparse.count() >= 20,
                 "σ {sigma}: {} estimates",

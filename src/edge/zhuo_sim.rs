@@ -8,6 +8,7 @@
 //! σ = sqrt((R²σ1² − σ2²)/(1 − R²)) is the edge's own blur.
 
 use super::filters::Gradient;
+use super::noise::{gradient_energy_gain, EdgeNoise};
 use super::propagation::SparseMap;
 use super::EdgeConfig;
 use crate::plane::Plane;
@@ -30,27 +31,48 @@ pub fn sigma_from_ratio(
 }
 
 /// The sparse σ map at the edge pixels `edges`, before the bilateral filter.
-/// `grad_small` must be the gradient at σ1 (`cfg.gradient_sigma_small`).
+/// `grad_small` must be the gradient at σ1 (`cfg.gradient_sigma_small`). With `noise`, the
+/// ratio is of the magnitudes the edge would have without it: each squared magnitude less the
+/// energy the noise adds at its scale (more at σ1 than at σ2, so noise reads as sharpness).
 pub fn sparse_sigma(
     image: &Plane,
     grad_small: &Gradient,
     edges: &[bool],
+    noise: Option<&EdgeNoise>,
     cfg: &EdgeConfig,
 ) -> SparseMap {
     let grad_large = Gradient::new(image, cfg.gradient_sigma_large);
+    let gains = (
+        gradient_energy_gain(cfg.gradient_sigma_small),
+        gradient_energy_gain(cfg.gradient_sigma_large),
+    );
     let (w, h) = (image.width, image.height);
     let mut sparse = SparseMap::empty(w, h);
     for (p, &is_edge) in edges.iter().enumerate() {
         if !is_edge {
             continue;
         }
-        let m1 = grad_small.dx.data[p].hypot(grad_small.dy.data[p]) as f64;
-        let m2 = grad_large.dx.data[p].hypot(grad_large.dy.data[p]) as f64;
-        if m2 <= 0.0 {
-            continue;
-        }
+        let ratio = match noise {
+            Some(n) => {
+                let v = n.variance(p) as f64;
+                let e1 = energy(grad_small, p) - gains.0 * v;
+                let e2 = energy(&grad_large, p) - gains.1 * v;
+                if e1 <= 0.0 || e2 <= 0.0 {
+                    continue;
+                }
+                (e1 / e2).sqrt()
+            }
+            None => {
+                let m1 = grad_small.dx.data[p].hypot(grad_small.dy.data[p]) as f64;
+                let m2 = grad_large.dx.data[p].hypot(grad_large.dy.data[p]) as f64;
+                if m2 <= 0.0 {
+                    continue;
+                }
+                m1 / m2
+            }
+        };
         if let Some(s) = sigma_from_ratio(
-            m1 / m2,
+            ratio,
             cfg.gradient_sigma_small,
             cfg.gradient_sigma_large,
             cfg.ratio_min,
@@ -60,6 +82,12 @@ pub fn sparse_sigma(
         }
     }
     sparse
+}
+
+/// |∇|² at pixel index `p`.
+fn energy(g: &Gradient, p: usize) -> f64 {
+    let (x, y) = (g.dx.data[p] as f64, g.dy.data[p] as f64);
+    x * x + y * y
 }
 
 /// Joint bilateral filter of the known values of `sparse`, among themselves only: each known
@@ -183,8 +211,8 @@ pub(crate) mod tests {
         for sigma in [1.0, 1.5, 2.0] {
             let img = blurred_step(48, 24, 24.0, sigma);
             let g1 = Gradient::new(&img, cfg.gradient_sigma_small);
-            let edges = canny(&g1, cfg.canny_high_threshold, cfg.canny_low_ratio);
-            let sparse = sparse_sigma(&img, &g1, &edges, &cfg);
+            let edges = canny(&g1, cfg.canny_high_threshold, cfg.canny_low_ratio, None);
+            let sparse = sparse_sigma(&img, &g1, &edges, None, &cfg);
             assert!(
                 sparse.count() >= 20,
                 "σ {sigma}: {} edge estimates",

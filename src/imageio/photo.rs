@@ -113,7 +113,8 @@ impl ColorImage {
                 table[((v * (codes - 1) as f32).round() as usize).min(codes - 1)]
             }
         };
-        if self.channels.len() == 1 {
+        // A grey photograph stored as RGB reads exactly as the same photograph stored grey.
+        if self.holds_grey() {
             return self.channels[0].map(decode);
         }
         let w = self.luminance_weights;
@@ -138,11 +139,7 @@ impl ColorImage {
             None => (Transfer::Linear, [0.299, 0.587, 0.114]),
         };
         // A grey photograph stored as RGB rounds once, not in three independent channels.
-        let grey = self.channels.len() == 1
-            || self.channels[1..]
-                .iter()
-                .all(|c| c.data == self.channels[0].data);
-        let weight = if grey {
+        let weight = if self.holds_grey() {
             1.0
         } else {
             weights.iter().map(|w| w * w).sum()
@@ -153,6 +150,14 @@ impl ColorImage {
             weight,
             jpeg: self.jpeg,
         })
+    }
+
+    /// One channel, or every channel the same (a grey photograph stored as RGB).
+    fn holds_grey(&self) -> bool {
+        self.channels.len() == 1
+            || self.channels[1..]
+                .iter()
+                .all(|c| c.data == self.channels[0].data)
     }
 
     /// The step between two code values, in [0, 1] units of the stored values (`None` for

@@ -296,6 +296,53 @@ pub fn camera_noise_level(
     })
 }
 
+/// `cfg` with the noise of `image` measured once: the camera level (a, b) or the single σ
+/// filled in (a given level or σ stays), so that the stages reading the noise side by side
+/// (the likelihood, the edge bases; every tile of one photograph) read the same.
+pub fn with_measured_noise(
+    image: &Plane,
+    cfg: &LikelihoodConfig,
+    quant: Option<&nlf::Quantisation>,
+) -> LikelihoodConfig {
+    let mut cfg = cfg.clone();
+    if let Some(level) = camera_noise_level(image, &cfg, quant) {
+        cfg.noise_level = Some([level.a, level.b]);
+    } else if cfg.noise_sigma.is_none() {
+        cfg.noise_sigma = Some(noise::estimate_noise_sigma_of(
+            image,
+            quant.is_some_and(|q| q.jpeg),
+        ));
+    }
+    cfg
+}
+
+/// The white-noise variance at every pixel of `image` under `cfg`'s noise, which
+/// [`with_measured_noise`] has measured: the camera level at the pixel's local mean intensity
+/// (a Gaussian of sd 2 px, so the noise does not set its own level) plus the file's rounding
+/// there, or σ² for the single-σ model.
+pub fn pixel_noise_variance(
+    image: &Plane,
+    cfg: &LikelihoodConfig,
+    quant: Option<&nlf::Quantisation>,
+) -> Plane {
+    match camera_noise_level(image, cfg, quant) {
+        Some(level) => {
+            let taps = crate::psf::gaussian_1d(2.0, 6);
+            crate::edge::filters::separable(image, &taps, &taps).map(|i| {
+                let q = quant.map_or(0.0, |q| q.variance(i));
+                (level.variance(i) + q).max(nlf::VARIANCE_FLOOR)
+            })
+        }
+        None => {
+            let sigma = match cfg.noise_sigma {
+                Some(s) => s.max(noise::FLOOR),
+                None => noise::estimate_noise_sigma_of(image, quant.is_some_and(|q| q.jpeg)),
+            };
+            Plane::filled(image.width, image.height, sigma * sigma)
+        }
+    }
+}
+
 /// [`compute_feature_rounded`] with an explicit band height (rows processed together).
 pub fn compute_feature_banded(
     image: &Plane,

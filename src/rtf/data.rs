@@ -63,13 +63,24 @@ impl BaseInputs {
     ) -> Result<(BaseInputs, Vec<Plane>)> {
         let part = within.map(|r| image.crop_rect(r));
         let local = part.as_ref().unwrap_or(image);
+        // The noise is measured once, for the likelihood and the edge maps alike.
+        let likelihood = timings.time("noise estimate", || {
+            crate::likelihood::with_measured_noise(image, &cfg.likelihood, quant)
+        });
         // The edge maps and the local statistics do not depend on the feature: the branches
         // run side by side.
         let mut side_timings = Timings::default();
         let side = || {
             let edge = if cfg.basis.uses_edges() {
                 side_timings.time("edge", || {
-                    let maps = crate::edge::all_bases(image, &cfg.edge);
+                    let noise = cfg.edge.subtract_noise.then(|| {
+                        crate::edge::EdgeNoise::new(crate::likelihood::pixel_noise_variance(
+                            image,
+                            &likelihood,
+                            quant,
+                        ))
+                    });
+                    let maps = crate::edge::all_bases(image, noise.as_ref(), &cfg.edge);
                     match within {
                         Some(r) => maps.iter().map(|m| m.crop_rect(r)).collect(),
                         None => maps.to_vec(),
@@ -87,8 +98,10 @@ impl BaseInputs {
             };
             (edge, stats)
         };
-        let (feature, (edge, stats)) =
-            rayon::join(|| Self::feature(local, spread, cfg, quant, timings), side);
+        let (feature, (edge, stats)) = rayon::join(
+            || Self::feature(local, spread, &likelihood, quant, timings),
+            side,
+        );
         timings.merge(&side_timings);
         let feature = feature?;
         let noise = if cfg.channels.noise_from_stage.is_some() {
@@ -115,7 +128,7 @@ impl BaseInputs {
     fn feature(
         image: &Plane,
         spread: bool,
-        cfg: &RtfConfig,
+        cfg: &crate::likelihood::LikelihoodConfig,
         quant: Option<&crate::likelihood::nlf::Quantisation>,
         timings: &mut Timings,
     ) -> Result<crate::likelihood::Feature> {
@@ -125,7 +138,7 @@ impl BaseInputs {
             } else {
                 crate::likelihood::FeatureParts::NoSpread
             },
-            ..cfg.likelihood.clone()
+            ..cfg.clone()
         };
         crate::likelihood::compute_feature_rounded(image, &likelihood, quant, timings)
     }
@@ -287,6 +300,10 @@ fn box_mean(src: &Plane, r: usize) -> Plane {
     })
 }
 
+/// What [`local_stats`] adds to the mean squared gradient before its log10 (so a constant
+/// image reads a finite −8).
+pub const ENERGY_FLOOR: f32 = 1e-8;
+
 /// Local statistics: log10 of the mean squared gradient, and the local standard deviation.
 pub fn local_stats(image: &Plane, window: usize) -> Vec<Plane> {
     let r = window / 2;
@@ -296,7 +313,7 @@ pub fn local_stats(image: &Plane, window: usize) -> Vec<Plane> {
         let gy = 0.5 * (image.get_clamped(x, y + 1) - image.get_clamped(x, y - 1));
         gx * gx + gy * gy
     });
-    let energy = box_mean(&g2, r).map(|v| (v + 1e-8).log10());
+    let energy = box_mean(&g2, r).map(|v| (v + ENERGY_FLOOR).log10());
     let mean = box_mean(image, r);
     let sq = box_mean(&image.map(|v| v * v), r);
     let contrast = Plane::from_vec(
@@ -359,7 +376,7 @@ pub fn noise_channels(
 
 /// Version of how base inputs are computed from their settings: bump it whenever the same
 /// settings would give different inputs, so cached ones are recomputed.
-const INPUTS_VERSION: u32 = 3;
+const INPUTS_VERSION: u32 = 4;
 
 /// The cache file of an image's base inputs under `cache_dir`: keyed by the settings that
 /// produce them and by the image file's content, so a replaced image is never read from a
