@@ -403,3 +403,33 @@ fn ml_finds_the_radius_under_strong_signal_dependent_noise() {
         assert!((level.a - 5e-3).abs() < 0.3 * 5e-3, "{level:?}");
     }
 }
+
+#[test]
+fn noise_measured_ahead_gives_the_feature_the_likelihood_measures_itself() {
+    // The pipeline measures the noise once, before the likelihood and the edge maps run side
+    // by side: the likelihood must read exactly what it would have measured.
+    let sharp = sharp_scene(96, 96, 5);
+    let light = Plane::from_fn(96, 96, |x, y| {
+        (0.1 + 0.8 * x as f32 / 95.0) * (0.2 + 0.8 * sharp.get(x, y))
+    });
+    let noisy = camera_noise(&blur_uniform(&light, 2.0), 2e-3, 1e-5, 9);
+    for noise in [NoiseModel::Camera, NoiseModel::Global] {
+        let cfg = LikelihoodConfig {
+            noise,
+            ..Default::default()
+        };
+        let measured = with_measured_noise(&noisy, &cfg, None);
+        assert!(measured.noise_level.is_some() || measured.noise_sigma.is_some());
+        let own = compute_feature(&noisy, &cfg, &mut Timings::default()).unwrap();
+        let ahead = compute_feature(&noisy, &measured, &mut Timings::default()).unwrap();
+        assert_eq!(own.radii, ahead.radii, "{noise:?}");
+        assert_eq!(own.rel_loglik, ahead.rel_loglik, "{noise:?}");
+        // The edges' per-pixel variance is the same noise: near the level's at each intensity.
+        let v = pixel_noise_variance(&noisy, &measured, None);
+        let mean = v.data.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64;
+        assert!(
+            mean > 1e-5 && mean < 1e-2,
+            "{noise:?}: mean variance {mean}"
+        );
+    }
+}
