@@ -492,10 +492,7 @@ fn estimate_map(
             let quant = options.quantisation.as_ref();
             let noise = options.edge.subtract_noise.then(|| {
                 timings.time("noise estimate", || {
-                    let cfg = likelihood::with_measured_noise(image, &options.likelihood, quant);
-                    crate::edge::EdgeNoise::new(likelihood::pixel_noise_variance(
-                        image, &cfg, quant,
-                    ))
+                    crate::edge::EdgeNoise::of(image, &options.likelihood, quant)
                 })
             });
             let estimator = match method {

@@ -400,23 +400,31 @@ fn median_radius(path: &std::path::Path) -> f32 {
     v[v.len() / 2]
 }
 
-#[test]
-fn a_noisy_jpeg_reads_its_blur_where_the_same_pixels_in_a_png_read_sharper() {
-    use dme::internals::dataset::camera::{develop, Camera};
-    use dme::Plane;
+/// Light with texture at every scale (cells of random light), `side` px square, blurred
+/// uniformly by a disk of `radius` px; with the generator that drew it, for the camera.
+fn blurred_cells(seed: u64, side: usize, radius: f32) -> (dme::Plane, rand_chacha::ChaCha8Rng) {
     use rand::{Rng, SeedableRng};
-    // Light with texture at every scale, blurred by a 4-px disk, then a camera at high ISO
-    // that saves a JPEG of quality 80.
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let (w, h) = (192, 192);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let cells: Vec<f32> = (0..256)
         .map(|_| 0.03 + 0.6 * rng.random::<f32>().powi(2))
         .collect();
-    let sharp = Plane::from_fn(w, h, |x, y| {
+    let sharp = dme::Plane::from_fn(side, side, |x, y| {
         cells[((x / 11 + 7 * (y / 9)) * 31 + (x / 5 + y / 13) * 17) % 256]
     });
+    let map = dme::Plane::filled(side, side, radius);
+    (
+        dme::internals::blur::gather_blur(&sharp, &map).unwrap(),
+        rng,
+    )
+}
+
+#[test]
+fn a_noisy_jpeg_reads_its_blur_where_the_same_pixels_in_a_png_read_sharper() {
+    use dme::internals::dataset::camera::{develop, Camera};
+    // Light with texture at every scale, blurred by a 4-px disk, then a camera at high ISO
+    // that saves a JPEG of quality 80.
     let truth = 4.0;
-    let blurred = dme::internals::blur::gather_blur(&sharp, &Plane::filled(w, h, truth)).unwrap();
+    let (blurred, mut rng) = blurred_cells(5, 192, truth);
     let camera = Camera {
         shot: 3e-3,
         read: 1e-5,
@@ -487,18 +495,8 @@ fn info_read_by_a_pipe_that_closes_early_ends_quietly() {
 #[test]
 fn edge_maps_of_a_noisy_photograph_read_its_blur_net_of_the_noise() {
     use dme::internals::dataset::camera::{develop, Camera};
-    use dme::Plane;
-    use rand::{Rng, SeedableRng};
     // Texture blurred by a 3-px disk, developed without noise and by a camera at high ISO.
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
-    let (w, h) = (160, 160);
-    let cells: Vec<f32> = (0..256)
-        .map(|_| 0.03 + 0.6 * rng.random::<f32>().powi(2))
-        .collect();
-    let sharp = Plane::from_fn(w, h, |x, y| {
-        cells[((x / 11 + 7 * (y / 9)) * 31 + (x / 5 + y / 13) * 17) % 256]
-    });
-    let blurred = dme::internals::blur::gather_blur(&sharp, &Plane::filled(w, h, 3.0)).unwrap();
+    let (blurred, rng) = blurred_cells(6, 160, 3.0);
     let dir = tempfile::tempdir().unwrap();
     let shoot = |shot: f64, read: f64, name: &str| {
         let camera = Camera {

@@ -23,6 +23,16 @@ impl EdgeNoise {
         EdgeNoise { variance }
     }
 
+    /// The noise the likelihood settings `cfg` describe for `image` (measured unless `cfg`
+    /// holds it already), per pixel ([`crate::likelihood::pixel_noise_variance`]).
+    pub fn of(
+        image: &Plane,
+        cfg: &crate::likelihood::LikelihoodConfig,
+        quant: Option<&crate::likelihood::nlf::Quantisation>,
+    ) -> Self {
+        EdgeNoise::new(crate::likelihood::pixel_noise_variance(image, cfg, quant))
+    }
+
     /// The variance at pixel index `p`.
     #[inline]
     pub fn variance(&self, p: usize) -> f32 {

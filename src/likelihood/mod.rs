@@ -316,16 +316,17 @@ pub fn with_measured_noise(
     cfg
 }
 
-/// The white-noise variance at every pixel of `image` under `cfg`'s noise, which
-/// [`with_measured_noise`] has measured: the camera level at the pixel's local mean intensity
-/// (a Gaussian of sd 2 px, so the noise does not set its own level) plus the file's rounding
-/// there, or σ² for the single-σ model.
+/// The white-noise variance at every pixel of `image` under `cfg`'s noise (measured by
+/// [`with_measured_noise`] unless `cfg` already holds it): the camera level at the pixel's
+/// local mean intensity (a Gaussian of sd 2 px, so the noise does not set its own level) plus
+/// the file's rounding there, or σ² for the single-σ model.
 pub fn pixel_noise_variance(
     image: &Plane,
     cfg: &LikelihoodConfig,
     quant: Option<&nlf::Quantisation>,
 ) -> Plane {
-    match camera_noise_level(image, cfg, quant) {
+    let cfg = with_measured_noise(image, cfg, quant);
+    match camera_noise_level(image, &cfg, quant) {
         Some(level) => {
             let taps = crate::psf::gaussian_1d(2.0, 6);
             crate::edge::filters::separable(image, &taps, &taps).map(|i| {
@@ -334,10 +335,10 @@ pub fn pixel_noise_variance(
             })
         }
         None => {
-            let sigma = match cfg.noise_sigma {
-                Some(s) => s.max(noise::FLOOR),
-                None => noise::estimate_noise_sigma_of(image, quant.is_some_and(|q| q.jpeg)),
-            };
+            let sigma = cfg
+                .noise_sigma
+                .expect("measured noise without a camera level has a σ")
+                .max(noise::FLOOR);
             Plane::filled(image.width, image.height, sigma * sigma)
         }
     }

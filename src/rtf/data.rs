@@ -73,13 +73,10 @@ impl BaseInputs {
         let side = || {
             let edge = if cfg.basis.uses_edges() {
                 side_timings.time("edge", || {
-                    let noise = cfg.edge.subtract_noise.then(|| {
-                        crate::edge::EdgeNoise::new(crate::likelihood::pixel_noise_variance(
-                            image,
-                            &likelihood,
-                            quant,
-                        ))
-                    });
+                    let noise = cfg
+                        .edge
+                        .subtract_noise
+                        .then(|| crate::edge::EdgeNoise::of(image, &likelihood, quant));
                     let maps = crate::edge::all_bases(image, noise.as_ref(), &cfg.edge);
                     match within {
                         Some(r) => maps.iter().map(|m| m.crop_rect(r)).collect(),
